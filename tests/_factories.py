@@ -1,0 +1,66 @@
+"""Small real networks and batches shared by the core tests."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded
+
+from torchrl_mtc.modules import MTCNetworks, make_mtc_networks
+from torchrl_mtc.objectives import MTCLoss
+
+OBS_DIM = 9
+ACTION_DIM = 2
+LATENT_DIM = 6
+
+
+def action_spec() -> Bounded:
+    return Bounded(-1.0, 1.0, shape=(ACTION_DIM,))
+
+
+def small_networks(seed: int = 0, action_predictor: bool = True) -> MTCNetworks:
+    torch.manual_seed(seed)
+    return make_mtc_networks(
+        OBS_DIM,
+        action_spec(),
+        latent_dim=LATENT_DIM,
+        encoder_hidden=(32, 32),
+        actor_hidden=(32, 32),
+        critic_hidden=(32, 32),
+        predictor_lstm_hidden=16,
+        predictor_mlp_hidden=(16, 16),
+        action_predictor=action_predictor,
+    )
+
+
+def small_loss(networks: MTCNetworks | None = None, **kwargs) -> MTCLoss:
+    networks = networks if networks is not None else small_networks()
+    kwargs.setdefault("history_length", 4)
+    return MTCLoss(
+        networks.encoder,
+        networks.policy,
+        networks.qvalue,
+        networks.dynamics_predictor,
+        networks.action_predictor,
+        **kwargs,
+    )
+
+
+def slice_batch(batch: int = 16, steps: int = 4, seed: int = 0, terminated_fraction: float = 0.0) -> TensorDict:
+    """A ``[batch, steps]`` batch of consecutive transitions (next observation = following one)."""
+    generator = torch.Generator().manual_seed(seed)
+    observations = torch.randn(batch, steps + 1, OBS_DIM, generator=generator)
+    terminated = torch.rand(batch, steps, 1, generator=generator) < terminated_fraction
+    return TensorDict(
+        {
+            "observation": observations[:, :-1],
+            "action": torch.rand(batch, steps, ACTION_DIM, generator=generator) * 2 - 1,
+            "next": {
+                "observation": observations[:, 1:],
+                "reward": torch.randn(batch, steps, 1, generator=generator),
+                "done": terminated.clone(),
+                "terminated": terminated,
+            },
+        },
+        [batch, steps],
+    )

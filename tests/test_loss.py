@@ -1,0 +1,404 @@
+import copy
+
+import pytest
+import torch
+from torchrl.objectives import SACLoss, SoftUpdate
+from torchrl.objectives.utils import ValueEstimators
+
+from tests._factories import ACTION_DIM, slice_batch, small_loss, small_networks
+from torchrl_mtc.objectives import MTCLoss, loss_parameter_groups, make_loss
+
+LOSS_KEYS = ("loss_qvalue", "loss_actor", "loss_predictor", "loss_tc_alpha", "loss_entropy")
+
+
+def _nonzero_grad_params(loss, key_value):
+    for p in loss.parameters():
+        p.grad = None
+    key_value.backward(retain_graph=True)
+    return {id(p) for p in loss.parameters() if p.grad is not None and p.grad.abs().sum() > 0}
+
+
+def _ids(params):
+    return {id(p) for p in params}
+
+
+def test_output_keys_and_loss_keys():
+    loss = small_loss()
+    out = loss(slice_batch())
+    assert set(loss.out_keys) <= set(out.keys())
+    assert tuple(loss.loss_keys) == LOSS_KEYS
+    for key in loss.out_keys:
+        assert torch.isfinite(out[key]).all(), key
+    for key in out.keys():
+        if not key.startswith("loss_"):
+            assert not out[key].requires_grad, key
+
+
+def _near_deterministic(networks):
+    """Pins both stds at the floor (exp(-10)) so that sampled actions are the means up to ~1e-4."""
+    with torch.no_grad():
+        encoder_out = networks.encoder.net[-1]
+        encoder_out.weight[networks.encoder.latent_dim :] = 0.0
+        encoder_out.bias[networks.encoder.latent_dim :] = -20.0
+        policy_out = networks.policy.module[0].module[0][-1]
+        policy_out.weight[ACTION_DIM:] = 0.0
+        policy_out.bias[ACTION_DIM:] = -20.0
+
+
+@pytest.mark.parametrize("reduction", ["mean", "sum", "none"])
+def test_invariant_1_alpha_zero_critic_loss_equals_torchrl_sac(reduction):
+    networks = small_networks(seed=3)
+    _near_deterministic(networks)
+    kwargs = dict(entropy_init=1e-6, gamma=0.97, loss_function="l2", reduction=reduction)
+    mtc = small_loss(networks, alpha_init=0.0, fixed_alpha=True, **kwargs)
+    sac = SACLoss(
+        networks.actor,
+        networks.qvalue,
+        alpha_init=1e-6,
+        loss_function="l2",
+        reduction=reduction,
+        scalar_output_mode="exclude" if reduction == "none" else None,
+    )
+    sac.make_value_estimator(ValueEstimators.TD0, gamma=0.97)
+    sac.qvalue_network_params.data.copy_(mtc.qvalue_network_params.data)
+    sac.target_qvalue_network_params.data.copy_(mtc.target_qvalue_network_params.data)
+    # make the target critic differ from the online one, as after training
+    mtc.target_qvalue_network_params.apply_(lambda p: p.data.mul_(0.9))
+    sac.target_qvalue_network_params.apply_(lambda p: p.data.mul_(0.9))
+
+    batch = slice_batch(batch=32, steps=4, terminated_fraction=0.3)
+    mtc_loss = mtc(batch.clone())["loss_qvalue"]
+    sac_loss = sac(batch[:, -1].clone())["loss_qvalue"]
+    assert mtc_loss.shape == sac_loss.shape
+    assert torch.allclose(mtc_loss, sac_loss, rtol=1e-4, atol=1e-4), (mtc_loss, sac_loss)
+    # the comparison can fail: a different discount changes the loss
+    mtc.gamma = 0.5
+    assert not torch.allclose(mtc(batch.clone())["loss_qvalue"], sac_loss, rtol=1e-3, atol=1e-3)
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_invariant_2_m_zero_sends_no_gradient_to_action_predictor(fused):
+    networks = small_networks()
+    loss = small_loss(networks, bound_weight=0.0, alpha_init=0.5, fused_predictor_pass=fused)
+    out = loss(slice_batch())
+    moved = _nonzero_grad_params(loss, out["loss_actor"])
+    assert not moved & _ids(networks.action_predictor.parameters())
+    # with m > 0 the action bound does reach encoder and policy
+    loss = small_loss(networks, bound_weight=0.5, alpha_init=0.5, fused_predictor_pass=False)
+    out = loss(slice_batch())
+    assert not _nonzero_grad_params(loss, out["loss_actor"]) & _ids(networks.action_predictor.parameters())
+
+
+def test_rpc_preset_is_one_step_without_action_predictor():
+    networks = small_networks()
+    loss = make_loss("rpc", networks)
+    assert loss.history_length == 1 and loss.bound_weight == 0.0 and loss.action_predictor is None
+    out = loss(slice_batch(steps=1))
+    assert torch.equal(out["bound"], out["bound_state"])
+    with pytest.raises(ValueError, match="history_length=1"):
+        loss(slice_batch(steps=4))
+
+
+def test_invariant_3_each_key_moves_only_its_group_unfused():
+    networks = small_networks()
+    loss = small_loss(networks, alpha_init=0.3, bound_weight=0.4, fused_predictor_pass=False)
+    groups = {key: _ids(params) for key, params in loss.parameter_groups().items()}
+    out = loss(slice_batch())
+    for key in LOSS_KEYS:
+        moved = _nonzero_grad_params(loss, out[key])
+        assert moved, f"{key} moves nothing"
+        assert moved <= groups[key], f"{key} moves parameters outside its group"
+        assert len(moved) == len(groups[key]), f"{key} leaves parameters of its group untouched"
+
+
+def test_invariant_3_fused_pass_routes_the_bound_through_loss_predictor():
+    networks = small_networks()
+    loss = small_loss(networks, alpha_init=0.3, bound_weight=0.4, fused_predictor_pass=True)
+    groups = {key: _ids(params) for key, params in loss.parameter_groups().items()}
+    out = loss(slice_batch())
+    for key in ("loss_qvalue", "loss_tc_alpha", "loss_entropy", "loss_actor"):
+        assert _nonzero_grad_params(loss, out[key]) <= groups[key], key
+    moved = _nonzero_grad_params(loss, out["loss_predictor"])
+    assert groups["loss_predictor"] <= moved
+    assert moved <= groups["loss_predictor"] | groups["loss_actor"]
+    assert moved & _ids(networks.encoder.parameters())
+
+
+@pytest.mark.parametrize("bound_weight", [0.0, 1e-6, 0.4])
+def test_fused_and_unfused_passes_have_the_same_total_gradient(bound_weight):
+    loss = small_loss(alpha_init=0.3, bound_weight=bound_weight)
+    batch = slice_batch()
+
+    def total_gradient(fused):
+        loss.fused_predictor_pass = fused
+        torch.manual_seed(7)
+        out = loss(batch.clone())
+        for p in loss.parameters():
+            p.grad = None
+        sum(out[key] for key in LOSS_KEYS).backward()
+        return out, [p.grad.clone() for p in loss.parameters()]
+
+    out_fused, fused = total_gradient(True)
+    out_unfused, unfused = total_gradient(False)
+    for key in LOSS_KEYS:
+        assert torch.allclose(out_fused[key], out_unfused[key])
+    for a, b in zip(fused, unfused, strict=True):
+        assert torch.allclose(a, b, rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("target_bound, direction", [(1e3, 1.0), (-1e3, -1.0)])
+def test_invariant_4_alpha_dual_moves_towards_the_target(target_bound, direction):
+    loss = small_loss(alpha_init=1e-3, target_bound=target_bound)
+    optimizer = torch.optim.Adam([loss.log_alpha], lr=1e-2)
+    before = loss.alpha.item()
+    for seed in range(5):
+        out = loss(slice_batch(seed=seed))
+        assert (out["bound"].item() < target_bound) == (direction > 0)
+        optimizer.zero_grad()
+        out["loss_tc_alpha"].backward()
+        optimizer.step()
+    assert (loss.alpha.item() - before) * direction > 0
+
+
+def test_invariant_5_finite_deterministic_and_reductions_agree():
+    loss = small_loss(alpha_init=0.1, bound_weight=0.2)
+    batch = slice_batch(terminated_fraction=0.2)
+    torch.manual_seed(11)
+    first = loss(batch.clone())
+    torch.manual_seed(11)
+    second = loss(batch.clone())
+    for key in first.keys():
+        assert torch.isfinite(first[key]).all(), key
+        assert torch.equal(first[key], second[key]), key
+    torch.manual_seed(12)
+    assert not torch.equal(loss(batch.clone())["loss_actor"], first["loss_actor"])
+
+    per_sample = {}
+    for reduction in ("none", "sum", "mean"):
+        loss.reduction = reduction
+        torch.manual_seed(11)
+        per_sample[reduction] = loss(batch.clone())
+    assert per_sample["none"].batch_size == (16,)
+    for key in LOSS_KEYS:
+        assert per_sample["none"][key].shape == (16,)
+        assert torch.allclose(per_sample["none"][key].sum(), per_sample["sum"][key], rtol=1e-5)
+        assert torch.allclose(per_sample["none"][key].mean(), per_sample["mean"][key], rtol=1e-5)
+        assert torch.allclose(per_sample["mean"][key], first[key])
+
+
+def test_masked_rows_train_their_last_real_step():
+    loss = small_loss(alpha_init=0.2)
+    batch = slice_batch(batch=8, steps=4)
+    mask = torch.ones(8, 4, dtype=torch.bool)
+    mask[:4, 2:] = False  # rows 0-3: two real steps, then padding
+    batch.set(("collector", "mask"), mask)
+    loss.reduction = "none"
+    torch.manual_seed(0)
+    out = loss(batch.clone())
+    # changing the padded steps changes nothing for those rows
+    corrupted = batch.clone()
+    corrupted["observation"][:4, 2:] = 1e3
+    corrupted["next", "reward"][:4, 2:] = 1e3
+    torch.manual_seed(0)
+    out_corrupted = loss(corrupted)
+    for key in ("loss_qvalue", "loss_actor", "loss_predictor", "bound"):
+        assert torch.allclose(out[key][:4], out_corrupted[key][:4]), key
+    # and the trained transition is the last real one: its reward enters the target
+    shifted = batch.clone()
+    shifted["next", "reward"][:4, 1] += 5.0
+    torch.manual_seed(0)
+    assert torch.allclose(loss(shifted)["q_target"][:4], out["q_target"][:4] + 5.0, atol=1e-4)
+
+
+def test_bound_stays_finite_for_off_policy_uniform_actions():
+    """Design doc, section 4: the default (fresh-action) bound stays finite on uniform random actions."""
+    torch.manual_seed(0)
+    networks = small_networks()
+    loss = small_loss(networks, alpha_init=1.0, fixed_alpha=True, bound_weight=0.5)
+    optimizers = [torch.optim.Adam(p, lr=1e-3) for p in loss.parameter_groups().values() if p]
+    updater = SoftUpdate(loss, tau=0.01)
+    data = slice_batch(batch=256, steps=4)
+    data["action"] = torch.rand_like(data["action"]) * 2 - 1
+    bounds = []
+    for step in range(300):
+        out = loss(data[torch.randint(0, 256, (32,))])
+        for optimizer in optimizers:
+            optimizer.zero_grad()
+        sum(out[key] for key in LOSS_KEYS).backward()
+        for optimizer in optimizers:
+            optimizer.step()
+        updater.step()
+        bounds.append([out["bound_state"].item(), out["bound_action"].item()])
+        assert torch.isfinite(out["q_target"]), step
+    bounds = torch.tensor(bounds)
+    assert torch.isfinite(bounds).all()
+    assert bounds.abs().max() < 1e3, bounds.abs().max()
+
+
+def test_ratios_stay_finite_when_a_predictor_is_far_off():
+    networks = small_networks()
+    with torch.no_grad():
+        networks.dynamics_predictor.predictor.norm.bias.fill_(1e4)
+        networks.action_predictor.predictor.norm.bias[:ACTION_DIM].fill_(-1e4)
+    loss = small_loss(networks, alpha_init=0.5, bound_weight=0.5)
+    out = loss(slice_batch())
+    total = sum(out[key] for key in LOSS_KEYS)
+    total.backward()
+    assert all(torch.isfinite(out[key]).all() for key in out.keys())
+    assert all(torch.isfinite(p.grad).all() for p in loss.parameters() if p.grad is not None)
+    assert out["bound"] < -1e3  # far off, and measured as such
+
+
+def test_soft_update_moves_target_critic():
+    loss = small_loss()
+    updater = SoftUpdate(loss, tau=0.01)
+    target_before = loss.target_qvalue_network_params.clone()
+    loss.qvalue_network_params.apply_(lambda p: p.data.add_(1.0))
+    updater.step()
+    for after, before in zip(
+        loss.target_qvalue_network_params.values(True, True), target_before.values(True, True), strict=True
+    ):
+        assert torch.allclose(after - before, torch.full_like(before, 0.01), atol=1e-5)
+
+
+def test_parameter_groups_cover_every_parameter_once():
+    loss = small_loss()
+    groups = loss.parameter_groups()
+    flat = [id(p) for params in groups.values() for p in params]
+    assert len(flat) == len(set(flat))
+    assert set(flat) == {id(p) for p in loss.parameters()}
+
+
+def test_state_dict_round_trip_reproduces_outputs():
+    loss = small_loss(alpha_init=0.2)
+    optimizer = torch.optim.Adam(loss.parameters(), lr=1e-2)
+    out = loss(slice_batch())
+    sum(out[key] for key in LOSS_KEYS).backward()
+    optimizer.step()
+    state = copy.deepcopy(loss.state_dict())
+    restored = small_loss(small_networks(seed=99), alpha_init=0.7)
+    restored.load_state_dict(state)
+    batch = slice_batch(seed=5)
+    torch.manual_seed(0)
+    expected = loss(batch.clone())
+    torch.manual_seed(0)
+    got = restored(batch.clone())
+    for key in expected.keys():
+        assert torch.equal(expected[key], got[key]), key
+
+
+def test_to_device_and_dtype():
+    device = "cuda" if torch.cuda.is_available() else "cpu"
+    loss = small_loss().to(device)
+    out = loss(slice_batch().to(device))
+    assert out["loss_actor"].device.type == device
+    assert loss.target_entropy.device.type == device
+    loss64 = small_loss().double()
+    batch64 = slice_batch().apply(lambda x: x.double() if x.is_floating_point() else x)
+    assert loss64(batch64)["loss_qvalue"].dtype == torch.float64
+
+
+def test_set_keys_renames_inputs():
+    loss = small_loss()
+    loss.set_keys(reward="r", terminated="end")
+    batch = slice_batch()
+    batch["next", "r"] = batch["next"].pop("reward")
+    batch["next", "end"] = batch["next"].pop("terminated")
+    assert ("next", "r") in loss.in_keys
+    assert torch.isfinite(loss(batch)["loss_qvalue"])
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(history_length=0), "history_length must be an integer >= 1, got 0"),
+        (dict(bound_weight=-0.1), r"bound_weight \(m\) must lie in \[0, 1\], got -0.1"),
+        (dict(bound_weight=1.5), r"got 1.5"),
+        (dict(reduction="median"), "reduction must be one of"),
+        (dict(loss_function="huber"), "'huber'"),
+        (dict(alpha_init=0.0), "alpha_init must be > 0"),
+        (dict(entropy_init=-1.0), "entropy_init must be > 0"),
+    ],
+)
+def test_bad_arguments(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        small_loss(**kwargs)
+
+
+def test_positive_m_needs_an_action_predictor():
+    with pytest.raises(ValueError, match="action_predictor"):
+        small_loss(small_networks(action_predictor=False), bound_weight=0.1)
+
+
+def test_bad_batches_are_named():
+    loss = small_loss(history_length=4)
+    with pytest.raises(ValueError, match=r"without a time dimension"):
+        loss(slice_batch()[:, -1])
+    with pytest.raises(ValueError, match=r"time dimension is 3 but history_length=4"):
+        loss(slice_batch(steps=3))
+    batch = slice_batch()
+    del batch["next", "reward"]
+    del batch["action"]
+    with pytest.raises(ValueError, match=r"missing the keys \['action', \('next', 'reward'\)\]"):
+        loss(batch)
+
+
+def test_leading_batch_dims_are_flattened():
+    loss = small_loss(reduction="none")
+    batch = slice_batch(batch=12).reshape(3, 4, 4)
+    assert loss(batch)["loss_actor"].shape == (12,)
+
+
+def test_sac_preset_is_torchrl_sac_loss_with_groups():
+    networks = small_networks()
+    loss = make_loss("sac", networks, gamma=0.9)
+    assert isinstance(loss, SACLoss)
+    out = loss(slice_batch()[:, -1])
+    groups = loss_parameter_groups(loss)
+    for key, params in groups.items():
+        moved = _nonzero_grad_params(loss, out[key])
+        assert moved <= _ids(params), key
+    with pytest.raises(ValueError, match="unknown algorithm preset 'dreamer'"):
+        make_loss("dreamer", networks)
+
+
+def test_stored_action_reading_is_available():
+    loss = small_loss(alpha_init=0.2, bound_weight=0.5, stored_action_bound=True)
+    out = loss(slice_batch())
+    assert torch.isfinite(out["bound_action"])
+    fresh = small_loss(alpha_init=0.2, bound_weight=0.5)
+    torch.manual_seed(0)
+    a = fresh(slice_batch())["bound_action"]
+    torch.manual_seed(0)
+    b = loss(slice_batch())["bound_action"]
+    assert not torch.allclose(a, b)
+
+
+def test_value_estimator_only_td0():
+    loss = small_loss()
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=0.5)
+    assert loss.gamma == 0.5
+    with pytest.raises(ValueError, match="TD0"):
+        loss.make_value_estimator(ValueEstimators.GAE)
+
+
+@pytest.mark.slow
+def test_torch_compile_forward_matches_eager():
+    networks = small_networks()
+    # compiled code draws its random numbers differently: pin the noise to ~1e-4 to compare
+    _near_deterministic(networks)
+    # and alpha at 0: the value of the bound itself is random (log f(z | s) at a sampled z)
+    loss = small_loss(networks, alpha_init=0.0, fixed_alpha=True, bound_weight=0.3, entropy_init=1e-6)
+    batch = slice_batch()
+    compiled = torch.compile(loss)
+    eager = loss(batch.clone())
+    out = compiled(batch.clone())
+    for key in ("loss_qvalue", "loss_actor"):
+        assert torch.allclose(out[key], eager[key], rtol=1e-3, atol=1e-3), key
+    sum(out[key] for key in LOSS_KEYS).backward()
+    assert all(torch.isfinite(p.grad).all() for p in loss.parameters() if p.grad is not None)
+
+
+def test_loss_is_an_mtc_loss_module():
+    assert isinstance(small_loss(), MTCLoss)
+    assert MTCLoss.default_value_estimator == ValueEstimators.TD0

@@ -1,0 +1,52 @@
+"""Small building blocks shared by the MTC networks."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+LOG_STD_MIN = -10.0
+LOG_STD_MAX = 2.0
+
+
+def mlp(in_features: int, out_features: int, hidden: Sequence[int]) -> nn.Sequential:
+    """A ReLU multi-layer perceptron ``in -> hidden[0] -> ... -> out`` (no output activation)."""
+    layers: list[nn.Module] = []
+    width = in_features
+    for size in hidden:
+        layers += [nn.Linear(width, size), nn.ReLU()]
+        width = size
+    layers.append(nn.Linear(width, out_features))
+    return nn.Sequential(*layers)
+
+
+def bounded_log_std(raw: torch.Tensor, low: float = LOG_STD_MIN, high: float = LOG_STD_MAX) -> torch.Tensor:
+    """Maps an unbounded output to a log-std in ``[low, high]`` with a smooth tanh squashing.
+
+    This is the SAC-AE parameterisation the paper's SAC base uses for the actor. A hard floor
+    matters for every Gaussian in MTC: the bound is a difference of log-densities, and a
+    collapsing scale makes it explode.
+    """
+    return low + 0.5 * (high - low) * (torch.tanh(raw) + 1.0)
+
+
+def clamped_log_std(raw: torch.Tensor, low: float = LOG_STD_MIN, high: float = LOG_STD_MAX) -> torch.Tensor:
+    """Clamps a log-std into ``[low, high]``: an explicit floor, identity inside the bounds.
+
+    Used by the encoder and the predictors, whose log-densities enter the bound: their
+    initial std stays near 1 (a squashing map centred on the middle of [-10, 2] would start
+    them near exp(-4) and make the first bounds explode).
+    """
+    return raw.clamp(low, high)
+
+
+def check_log_std_bounds(low: float, high: float) -> None:
+    if not low < high:
+        raise ValueError(f"log-std bounds must satisfy low < high, got low={low}, high={high}.")
+
+
+def check_positive_int(name: str, value: int) -> None:
+    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}.")

@@ -1,0 +1,181 @@
+"""Builders for the MTC actor (encoder + tanh-Gaussian policy on z) and the critic."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.data import TensorSpec
+from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
+
+from torchrl_mtc.modules._layers import (
+    LOG_STD_MAX,
+    LOG_STD_MIN,
+    bounded_log_std,
+    check_positive_int,
+    mlp,
+)
+from torchrl_mtc.modules.encoder import GaussianEncoder
+from torchrl_mtc.modules.predictors import ActionPredictor, LatentDynamicsPredictor
+
+
+class BoundedNormalParams(nn.Module):
+    """Splits ``2 * d`` features into ``loc`` and ``scale = exp(log_std)``, log_std in [low, high]."""
+
+    def __init__(self, log_std_min: float = LOG_STD_MIN, log_std_max: float = LOG_STD_MAX) -> None:
+        super().__init__()
+        self.log_std_min = log_std_min
+        self.log_std_max = log_std_max
+
+    def forward(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        loc, raw_log_std = features.chunk(2, dim=-1)
+        return loc, bounded_log_std(raw_log_std, self.log_std_min, self.log_std_max).exp()
+
+
+def _action_bounds(action_spec: TensorSpec) -> tuple[torch.Tensor, torch.Tensor]:
+    space = getattr(action_spec, "space", None)
+    if space is None or not hasattr(space, "low"):
+        raise TypeError(
+            f"the action spec must be a bounded continuous spec (e.g. Bounded), got {type(action_spec).__name__}."
+        )
+    return space.low, space.high
+
+
+def make_policy(
+    latent_dim: int,
+    action_spec: TensorSpec,
+    hidden: Sequence[int] = (1024, 1024),
+    *,
+    z_key: NestedKey = "z",
+    action_key: NestedKey = "action",
+) -> ProbabilisticActor:
+    r"""Tanh-Gaussian policy :math:`\pi_\phi(a \mid z)` acting on the encoder's latent ``z``.
+
+    log-std bounded to [-10, 2]; in deterministic mode the action is ``tanh(loc)`` rescaled to
+    the spec's bounds. Writes ``action`` and ``action_log_prob``.
+    """
+    check_positive_int("latent_dim", latent_dim)
+    _action_bounds(action_spec)
+    action_dim = action_spec.shape[-1]
+    head = TensorDictModule(
+        nn.Sequential(mlp(latent_dim, 2 * action_dim, hidden), BoundedNormalParams()),
+        in_keys=[z_key],
+        out_keys=["loc", "scale"],
+    )
+    return _tanh_gaussian_actor(head, action_spec, action_key)
+
+
+def _tanh_gaussian_actor(
+    params_module: TensorDictModuleBase, action_spec: TensorSpec, action_key: NestedKey
+) -> ProbabilisticActor:
+    low, high = _action_bounds(action_spec)
+    return ProbabilisticActor(
+        params_module,
+        in_keys=["loc", "scale"],
+        out_keys=[action_key],
+        spec=action_spec,
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": low, "high": high},
+        return_log_prob=True,
+        log_prob_key="action_log_prob",
+    )
+
+
+def make_actor(encoder: GaussianEncoder, policy: ProbabilisticActor) -> ProbabilisticActor:
+    """The observation -> action actor used for collection: ``encoder`` then ``policy``.
+
+    It shares its parameters with both; under ``ExplorationType.DETERMINISTIC`` it uses the
+    encoder's mean and the policy's mean.
+    """
+    head = policy.module[0]
+    action_key = policy.dist_sample_keys[0]
+    return _tanh_gaussian_actor(TensorDictSequential(encoder, head), policy.spec[action_key], action_key)
+
+
+def make_critic(
+    observation_dim: int,
+    action_dim: int,
+    hidden: Sequence[int] = (1024, 1024),
+    *,
+    observation_key: NestedKey = "observation",
+    action_key: NestedKey = "action",
+) -> ValueOperator:
+    """Q(s, a) on the raw observation; ``MTCLoss`` (like ``SACLoss``) makes the twin from it."""
+    check_positive_int("observation_dim", observation_dim)
+    check_positive_int("action_dim", action_dim)
+
+    class _ConcatMLP(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.net = mlp(observation_dim + action_dim, 1, hidden)
+
+        def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+            return self.net(torch.cat([observation, action], dim=-1))
+
+    return ValueOperator(_ConcatMLP(), in_keys=[observation_key, action_key])
+
+
+@dataclass
+class MTCNetworks:
+    """Every network MTC trains, built to match each other."""
+
+    encoder: GaussianEncoder
+    policy: ProbabilisticActor
+    actor: ProbabilisticActor
+    qvalue: ValueOperator
+    dynamics_predictor: LatentDynamicsPredictor | None
+    action_predictor: ActionPredictor | None
+
+
+def make_mtc_networks(
+    observation_dim: int,
+    action_spec: TensorSpec,
+    *,
+    latent_dim: int = 30,
+    encoder_hidden: Sequence[int] = (256, 256),
+    actor_hidden: Sequence[int] = (1024, 1024),
+    critic_hidden: Sequence[int] = (1024, 1024),
+    predictor_lstm_hidden: int = 256,
+    predictor_mlp_hidden: Sequence[int] = (256, 256),
+    dynamics_predictor: bool = True,
+    action_predictor: bool = True,
+    encoder_trunk: nn.Module | None = None,
+    encoder_in_features: int | None = None,
+) -> MTCNetworks:
+    """Builds encoder, policy, collection actor, critic and predictors with the paper's sizes.
+
+    Examples:
+        >>> from torchrl.data import Bounded
+        >>> spec = Bounded(-1.0, 1.0, shape=(2,))
+        >>> nets = make_mtc_networks(9, spec, actor_hidden=(64, 64), critic_hidden=(64, 64))
+        >>> sorted(k for k, v in vars(nets).items() if v is not None)
+        ['action_predictor', 'actor', 'dynamics_predictor', 'encoder', 'policy', 'qvalue']
+    """
+    action_dim = action_spec.shape[-1]
+    encoder = GaussianEncoder(
+        encoder_in_features or observation_dim,
+        latent_dim,
+        encoder_hidden,
+        trunk=encoder_trunk,
+    )
+    policy = make_policy(latent_dim, action_spec, actor_hidden)
+    return MTCNetworks(
+        encoder=encoder,
+        policy=policy,
+        actor=make_actor(encoder, policy),
+        qvalue=make_critic(observation_dim, action_dim, critic_hidden),
+        dynamics_predictor=LatentDynamicsPredictor(
+            latent_dim, action_dim, predictor_lstm_hidden, predictor_mlp_hidden
+        )
+        if dynamics_predictor
+        else None,
+        action_predictor=ActionPredictor(
+            latent_dim, action_dim, predictor_lstm_hidden, predictor_mlp_hidden
+        )
+        if action_predictor
+        else None,
+    )

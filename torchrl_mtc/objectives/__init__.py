@@ -1,0 +1,19 @@
+"""Loss modules of MTC."""
+
+from torchrl_mtc.objectives.mtc import MTCLoss, gaussian_log_prob, scale_gradient
+from torchrl_mtc.objectives.presets import (
+    PRESETS,
+    loss_parameter_groups,
+    make_loss,
+    preset_arguments,
+)
+
+__all__ = [
+    "PRESETS",
+    "MTCLoss",
+    "gaussian_log_prob",
+    "loss_parameter_groups",
+    "make_loss",
+    "preset_arguments",
+    "scale_gradient",
+]

@@ -1,0 +1,572 @@
+"""``MTCLoss``: Maximum Total Correlation soft actor-critic (You et al., ICML 2025)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import TensorDictModule, dispatch
+from tensordict.utils import NestedKey
+from torch import Tensor, nn
+from torchrl.data import Composite, TensorSpec
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import ProbabilisticActor
+from torchrl.objectives.common import LossModule
+from torchrl.objectives.sac import compute_rsample_log_prob
+from torchrl.objectives.utils import ValueEstimators, _reduce, _vmap_func, distance_loss
+
+from torchrl_mtc.modules.encoder import GaussianEncoder
+from torchrl_mtc.modules.predictors import ActionPredictor, LatentDynamicsPredictor
+
+_HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
+_REDUCTIONS = ("mean", "sum", "none")
+_LOSS_FUNCTIONS = ("l1", "l2", "smooth_l1")
+
+
+def gaussian_log_prob(value: Tensor, loc: Tensor, scale: Tensor) -> Tensor:
+    """Log-density of a diagonal Gaussian, summed over the last dimension."""
+    return (-0.5 * ((value - loc) / scale).pow(2) - scale.log() - _HALF_LOG_2PI).sum(-1)
+
+
+def scale_gradient(value: Tensor, scale: Tensor) -> Tensor:
+    """Returns ``value`` unchanged whose backward multiplies the incoming gradient by ``scale``."""
+    detached = value.detach()
+    return detached + scale * (value - detached)
+
+
+class MTCLoss(LossModule):
+    r"""The MTC-SAC loss: SAC on the total-correlation regularised reward, with its dual.
+
+    For a batch of ``[B, H]`` history slices, each slice trains one transition, its last real
+    step t, with the history :math:`z_{1:t}, a_{1:t}` of the slice. All latents are sampled
+    from the current encoder :math:`f_\theta` in one call on the H observations of the slice and
+    :math:`s_{t+1}`. With :math:`\tilde a_t \sim \pi_\phi(\cdot \mid z_t)` a fresh
+    reparameterised action and :math:`a' \sim \pi_\phi(\cdot \mid z_{t+1})`:
+
+    .. math::
+
+        C_z &= \log q_\eta(z_{t+1} \mid z_{1:t}, a_{1:t}) - \log f_\theta(z_{t+1} \mid s_{t+1}) \\
+        C_a &= \log q_\chi(\tilde a_t \mid z_{1:t}, a_{1:t-1}) - \log \pi_\phi(\tilde a_t \mid s_t) \\
+        C &= (1 - m)\, C_z + m\, C_a
+
+    and the output keys (``docs/loss.md`` maps every term to the paper's equations):
+
+    * ``loss_qvalue`` (critic): :math:`\sum_{i=1,2} \ell(Q_i(s_t, a_t), y)` with
+      :math:`y = r_t + \alpha\,\mathrm{sg}(C) + \gamma (1 - d_t)
+      [\min_i \bar Q_i(s_{t+1}, a') - \beta \log \pi(a' \mid s_{t+1})]`
+      (``eq:information-regularized reward`` inside the soft Bellman target).
+    * ``loss_actor`` (encoder + policy): the negated ``eq:actor loss``,
+      :math:`-[-\beta \log \pi(\tilde a_t \mid s_t) + \alpha C + \gamma (1 - d_t)
+      (\min_i Q_i(s_{t+1}, a') - \beta \log \pi(a' \mid s_{t+1}))]`, critic parameters frozen.
+    * ``loss_predictor`` (:math:`q_\eta, q_\chi`): negative log-likelihood of
+      :math:`z_{t+1}` and :math:`\tilde a_t` under the predictors.
+    * ``loss_tc_alpha`` (:math:`\log\alpha`): the dual ``eq:dual obj 1``,
+      :math:`\alpha\,(\mathrm{sg}(C) - I_p)`; alpha grows while the bound is below ``target_bound``.
+    * ``loss_entropy`` (:math:`\log\beta`): SAC's temperature loss
+      :math:`-\log\beta\,(\log\pi(\tilde a_t \mid s_t) + \bar{\mathcal H})`.
+
+    The learned temperature :math:`\beta` is the paper's :math:`\beta'` (appendix "Dual
+    multipliers"): the weight of every SAC entropy term; the bound adds its own
+    :math:`-\alpha m \log\pi` through :math:`C_a`.
+
+    **One predictor pass.** With ``fused_predictor_pass=True`` (default) each LSTM runs once
+    per update: the predictors read the latents (and :math:`\tilde a_t`) through a gradient gate
+    whose value is the input and whose backward scales the gradient by :math:`\alpha(1-m)`
+    (resp. :math:`\alpha m`). ``loss_predictor`` then carries the maximum-likelihood gradient
+    of the predictors *and* the bound's gradient into encoder and policy, while ``loss_actor``
+    holds the bound's value with its predictor terms detached. The sum of the keys has exactly
+    the gradient of the unfused losses; ``fused_predictor_pass=False`` runs the predictors twice
+    so that every key moves only its own parameter group.
+
+    Args:
+        encoder: the state encoder (``GaussianEncoder``), observation -> z.
+        policy: a ``ProbabilisticActor`` acting on the encoder's ``z`` (``make_policy``).
+        qvalue_network: Q(s, a) on the raw observation; twinned like in ``SACLoss``.
+        dynamics_predictor: :math:`q_\eta` (``LatentDynamicsPredictor``).
+        action_predictor: :math:`q_\chi` (``ActionPredictor``); required when ``bound_weight > 0``.
+
+    Keyword Args:
+        history_length (int): H, the time dimension of the input slices. Default 8.
+        bound_weight (float): m in [0, 1]. Default 1e-6 (paper, states).
+        target_bound (float): :math:`I_p`. Default -7.0.
+        alpha_init (float): initial total-correlation multiplier. Default 1e-6.
+        fixed_alpha (bool): keep alpha at ``alpha_init`` (may be 0). Default False.
+        entropy_init (float): initial temperature :math:`\beta`. Default 0.1.
+        target_entropy (float or "auto"): "auto" is -dim(A). Default "auto".
+        action_spec (TensorSpec, optional): used for "auto" when the policy has no spec.
+        gamma (float): discount. Default 0.99.
+        loss_function (str): "l2" (SAC-AE's MSE), "l1" or "smooth_l1". Default "l2".
+        reduction (str): "mean", "sum" or "none". Default "mean".
+        num_qvalue_nets (int): number of critics. Default 2.
+        fused_predictor_pass (bool): see above. Default True.
+        stored_action_bound (bool): the literal reading of ``eq:actor loss``: evaluate the first
+            actor term and :math:`C_a` at the stored action :math:`a_t` instead of
+            :math:`\tilde a_t`. Diverges off-policy (design doc, section 4). Default False.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> from torchrl_mtc.modules import make_mtc_networks
+        >>> spec = Bounded(-1.0, 1.0, shape=(2,))
+        >>> nets = make_mtc_networks(9, spec, actor_hidden=(64, 64), critic_hidden=(64, 64))
+        >>> loss = MTCLoss(nets.encoder, nets.policy, nets.qvalue, nets.dynamics_predictor,
+        ...                nets.action_predictor, history_length=4)
+        >>> B, H = 16, 4
+        >>> batch = TensorDict({
+        ...     "observation": torch.randn(B, H, 9),
+        ...     "action": torch.rand(B, H, 2) * 2 - 1,
+        ...     "next": {"observation": torch.randn(B, H, 9), "reward": torch.randn(B, H, 1),
+        ...              "done": torch.zeros(B, H, 1, dtype=torch.bool),
+        ...              "terminated": torch.zeros(B, H, 1, dtype=torch.bool)},
+        ... }, [B, H])
+        >>> out = loss(batch)
+        >>> sum(out[k] for k in loss.loss_keys).backward()
+        >>> sorted(loss.loss_keys)
+        ['loss_actor', 'loss_entropy', 'loss_predictor', 'loss_qvalue', 'loss_tc_alpha']
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Tensordict keys the loss reads; change them with ``loss.set_keys(name=key)``.
+
+        Attributes:
+            action: the stored action. Defaults to ``"action"``.
+            reward: the reward, under ``"next"``. Defaults to ``"reward"``.
+            done: the done flag, under ``"next"``. Defaults to ``"done"``.
+            terminated: the termination flag, under ``"next"``; bootstrapping stops only on it.
+                Defaults to ``"terminated"``.
+            state_action_value: the critic's output. Defaults to ``"state_action_value"``.
+            mask: the sampler's mask of real (not padded) slice positions; absent means all
+                positions are real. Defaults to ``("collector", "mask")``.
+        """
+
+        action: NestedKey = "action"
+        reward: NestedKey = "reward"
+        done: NestedKey = "done"
+        terminated: NestedKey = "terminated"
+        state_action_value: NestedKey = "state_action_value"
+        mask: NestedKey = ("collector", "mask")
+
+    tensor_keys: _AcceptedKeys
+    default_keys = _AcceptedKeys
+    default_value_estimator = ValueEstimators.TD0
+
+    qvalue_network: TensorDictModule
+    qvalue_network_params: TensorDictParams
+    target_qvalue_network_params: TensorDictParams
+
+    loss_keys = ("loss_qvalue", "loss_actor", "loss_predictor", "loss_tc_alpha", "loss_entropy")
+
+    def __init__(
+        self,
+        encoder: GaussianEncoder,
+        policy: ProbabilisticActor,
+        qvalue_network: TensorDictModule,
+        dynamics_predictor: LatentDynamicsPredictor,
+        action_predictor: ActionPredictor | None = None,
+        *,
+        history_length: int = 8,
+        bound_weight: float = 1e-6,
+        target_bound: float = -7.0,
+        alpha_init: float = 1e-6,
+        fixed_alpha: bool = False,
+        entropy_init: float = 0.1,
+        target_entropy: float | str = "auto",
+        action_spec: TensorSpec | None = None,
+        gamma: float = 0.99,
+        loss_function: str = "l2",
+        reduction: str = "mean",
+        num_qvalue_nets: int = 2,
+        fused_predictor_pass: bool = True,
+        stored_action_bound: bool = False,
+    ) -> None:
+        _check_arguments(
+            history_length=history_length,
+            bound_weight=bound_weight,
+            alpha_init=alpha_init,
+            fixed_alpha=fixed_alpha,
+            entropy_init=entropy_init,
+            gamma=gamma,
+            loss_function=loss_function,
+            reduction=reduction,
+            num_qvalue_nets=num_qvalue_nets,
+        )
+        if dynamics_predictor is None:
+            raise ValueError(
+                "MTCLoss needs a dynamics_predictor; for SAC without the regulariser use "
+                "torchrl.objectives.SACLoss (or make_loss('sac', ...))."
+            )
+        if bound_weight > 0 and action_predictor is None:
+            raise ValueError(
+                f"bound_weight={bound_weight} > 0 weights the action bound, which needs an "
+                "action_predictor; pass one or set bound_weight=0."
+            )
+        super().__init__()
+        self.encoder = encoder
+        self.policy = policy
+        self.dynamics_predictor = dynamics_predictor
+        self.action_predictor = action_predictor if bound_weight > 0 else None
+        self.num_qvalue_nets = num_qvalue_nets
+        self.convert_to_functional(
+            qvalue_network, "qvalue_network", num_qvalue_nets, create_target_params=True
+        )
+        self._vmap_qvalue = _vmap_func(
+            self.qvalue_network, (None, 0), randomness=self.vmap_randomness
+        )
+
+        self.history_length = history_length
+        self.bound_weight = bound_weight
+        self.target_bound = target_bound
+        self.gamma = gamma
+        self.loss_function = loss_function
+        self.reduction = reduction
+        self.fused_predictor_pass = fused_predictor_pass
+        self.stored_action_bound = stored_action_bound
+        self.fixed_alpha = fixed_alpha
+
+        device = next(encoder.parameters()).device
+        if fixed_alpha:
+            self.register_buffer("tc_alpha", torch.tensor(float(alpha_init), device=device))
+        else:
+            self.log_alpha = nn.Parameter(torch.tensor(math.log(alpha_init), device=device))
+        self.log_beta = nn.Parameter(torch.tensor(math.log(entropy_init), device=device))
+        self.register_buffer(
+            "target_entropy",
+            torch.tensor(self._resolve_target_entropy(target_entropy, action_spec), device=device),
+        )
+
+    def _resolve_target_entropy(
+        self, target_entropy: float | str, action_spec: TensorSpec | None
+    ) -> float:
+        if target_entropy != "auto":
+            return float(target_entropy)
+        spec = action_spec if action_spec is not None else getattr(self.policy, "spec", None)
+        if isinstance(spec, Composite):
+            spec = spec.get(self.tensor_keys.action, None)
+        if spec is None:
+            raise ValueError(
+                "target_entropy='auto' needs the action's size: pass action_spec or a numeric target_entropy."
+            )
+        return -float(spec.shape[-1])
+
+    # ------------------------------------------------------------------ keys
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        self._in_keys = None
+
+    @property
+    def _observation_keys(self) -> list[NestedKey]:
+        return [key for key in self.qvalue_network.in_keys if key != self.tensor_keys.action]
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        if getattr(self, "_in_keys", None) is None:
+            observation_keys = list(dict.fromkeys([*self.encoder.in_keys, *self._observation_keys]))
+            keys = [
+                *observation_keys,
+                self.tensor_keys.action,
+                *[("next", key) for key in observation_keys],
+                ("next", self.tensor_keys.reward),
+                ("next", self.tensor_keys.terminated),
+            ]
+            self._in_keys = keys
+        return self._in_keys
+
+    @in_keys.setter
+    def in_keys(self, values: list[NestedKey]) -> None:
+        self._in_keys = values
+
+    @property
+    def out_keys(self) -> list[str]:
+        return [
+            *self.loss_keys,
+            "bound",
+            "bound_state",
+            "bound_action",
+            "alpha",
+            "beta",
+            "entropy",
+            "q_value",
+            "q_target",
+            "predictor_nll",
+        ]
+
+    @out_keys.setter
+    def out_keys(self, values: list[str]) -> None:
+        raise AttributeError("MTCLoss.out_keys are fixed by the loss; read them, do not set them.")
+
+    def make_value_estimator(self, value_type: ValueEstimators | None = None, **hyperparams) -> MTCLoss:
+        """MTC bootstraps with a one-step (TD(0)) target: the bound is a per-transition reward term.
+
+        ``gamma`` may be changed here, as with other TorchRL losses.
+        """
+        if value_type not in (None, ValueEstimators.TD0):
+            raise ValueError(
+                f"MTCLoss supports only ValueEstimators.TD0, got {value_type}: the total-correlation "
+                "bound is computed for the last transition of each history slice."
+            )
+        unknown = set(hyperparams) - {"gamma"}
+        if unknown:
+            raise TypeError(f"unknown value-estimator arguments {sorted(unknown)}; only 'gamma' is accepted.")
+        if "gamma" in hyperparams:
+            self.gamma = float(hyperparams["gamma"])
+        return self
+
+    # ------------------------------------------------------------ parameters
+    @property
+    def alpha(self) -> Tensor:
+        """The total-correlation multiplier alpha (detached)."""
+        if self.fixed_alpha:
+            return self.tc_alpha
+        return self.log_alpha.detach().exp()
+
+    @property
+    def beta(self) -> Tensor:
+        """The SAC entropy temperature beta (detached)."""
+        return self.log_beta.detach().exp()
+
+    def parameter_groups(self) -> dict[str, list[nn.Parameter]]:
+        """The parameters each loss key trains, for one optimizer per key.
+
+        Use it as ``{key: torch.optim.Adam(params, lr=1e-4) for key, params in
+        loss.parameter_groups().items() if params}``.
+        """
+        predictors = [self.dynamics_predictor] + (
+            [self.action_predictor] if self.action_predictor is not None else []
+        )
+        return {
+            "loss_qvalue": list(self.qvalue_network_params.values(True, True)),
+            "loss_actor": list(self.encoder.parameters()) + list(self.policy.parameters()),
+            "loss_predictor": [p for module in predictors for p in module.parameters()],
+            "loss_tc_alpha": [] if self.fixed_alpha else [self.log_alpha],
+            "loss_entropy": [self.log_beta],
+        }
+
+    # ------------------------------------------------------------ the loss
+    def _check_batch(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if tensordict.batch_dims < 2:
+            raise ValueError(
+                f"MTCLoss takes a [B, H] batch of history slices with H = history_length = "
+                f"{self.history_length}; got batch_size={list(tensordict.batch_size)} without a time "
+                "dimension. Sample with make_slice_replay_buffer, or view a flat batch with as_slices()."
+            )
+        steps = tensordict.batch_size[-1]
+        if steps != self.history_length:
+            raise ValueError(
+                f"the batch's time dimension is {steps} but history_length={self.history_length}: "
+                "sample slices of exactly history_length steps."
+            )
+        present = set(tensordict.keys(True, True))
+        missing = [key for key in self.in_keys if key not in present]
+        if missing:
+            raise ValueError(f"MTCLoss input is missing the keys {missing} (it needs {self.in_keys}).")
+        if tensordict.batch_dims > 2:
+            tensordict = tensordict.reshape(-1, steps)
+        return tensordict
+
+    def _last_real_step(self, tensordict: TensorDictBase) -> Tensor:
+        mask = tensordict.get(self.tensor_keys.mask, None)
+        batch, steps = tensordict.batch_size
+        if mask is None:
+            return torch.full((batch,), steps - 1, dtype=torch.long, device=tensordict.device)
+        if mask.shape != (batch, steps):
+            mask = mask.reshape(batch, steps, -1).all(-1)
+        return (mask.long().sum(-1) - 1).clamp_min(0)
+
+    def _q_values(self, observations: TensorDictBase, action: Tensor, params: TensorDictBase) -> Tensor:
+        inputs = observations.clone(False)
+        inputs.set(self.tensor_keys.action, action)
+        return self._vmap_qvalue(inputs, params).get(self.tensor_keys.state_action_value).squeeze(-1)
+
+    def _predictor_log_probs(
+        self,
+        z_history: Tensor,
+        z_next: Tensor,
+        actions: Tensor,
+        bound_action: Tensor,
+        last: Tensor,
+        alpha: Tensor,
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``(log q_eta, log q_chi)`` for the loss_predictor and for the bound inside loss_actor."""
+        m = self.bound_weight
+        if self.fused_predictor_pass:
+            state_gate, action_gate = alpha * (1 - m), alpha * m
+            log_q_eta = self._dynamics_log_prob(
+                scale_gradient(z_history, state_gate), scale_gradient(z_next, state_gate), actions, last
+            )
+            log_q_chi = self._action_log_prob(
+                scale_gradient(z_history, action_gate), scale_gradient(bound_action, action_gate), actions, last
+            )
+            return log_q_eta, log_q_chi, log_q_eta.detach(), log_q_chi.detach()
+        log_q_eta = self._dynamics_log_prob(z_history.detach(), z_next.detach(), actions, last)
+        log_q_chi = self._action_log_prob(z_history.detach(), bound_action.detach(), actions, last)
+        with _frozen(self.dynamics_predictor):
+            bound_q_eta = self._dynamics_log_prob(z_history, z_next, actions, last)
+        if self.action_predictor is None:
+            return log_q_eta, log_q_chi, bound_q_eta, log_q_chi
+        with _frozen(self.action_predictor):
+            bound_q_chi = self._action_log_prob(z_history, bound_action, actions, last)
+        return log_q_eta, log_q_chi, bound_q_eta, bound_q_chi
+
+    def _dynamics_log_prob(self, z_history: Tensor, z_next: Tensor, actions: Tensor, last: Tensor) -> Tensor:
+        loc, scale = self.dynamics_predictor.predict(z_history, actions, last)
+        return gaussian_log_prob(z_next, loc, scale)
+
+    def _action_log_prob(self, z_history: Tensor, action: Tensor, actions: Tensor, last: Tensor) -> Tensor:
+        if self.action_predictor is None:
+            return torch.zeros_like(action[..., 0])
+        loc, scale = self.action_predictor.predict(z_history, actions, last)
+        return gaussian_log_prob(action, loc, scale)
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict = self._check_batch(tensordict)
+        batch, steps = tensordict.batch_size
+        rows = torch.arange(batch, device=tensordict.device)
+        last = self._last_real_step(tensordict)
+        transition = tensordict[rows, last]
+        next_transition = transition.get("next")
+        observation_key = self.encoder.in_keys[0]
+        action_key = self.tensor_keys.action
+        m = self.bound_weight
+        alpha, beta = self.alpha, self.beta
+
+        observations = torch.cat(
+            [tensordict.get(observation_key), next_transition.get(observation_key).unsqueeze(1)], dim=1
+        )
+        with set_exploration_type(ExplorationType.RANDOM):
+            # One encoder call on the H slice observations and s_{t+1}.
+            z_loc, z_scale, z = self.encoder.encode(observations)
+            z_history, z_next = z[:, :steps], z[:, steps]
+            # One policy call at z_t and z_{t+1}: the fresh action and the next action.
+            latents = TensorDict(
+                {self.policy.in_keys[0]: torch.stack([z_history[rows, last], z_next])}, [2, batch]
+            )
+            distribution = self.policy.get_dist(latents)
+            sampled_actions, sampled_log_probs = compute_rsample_log_prob(distribution)
+        log_f_next = gaussian_log_prob(z_next, z_loc[:, steps], z_scale[:, steps])
+        fresh_action, next_action = sampled_actions.unbind(0)
+        fresh_log_prob, next_log_prob = sampled_log_probs.unbind(0)
+
+        stored_actions = tensordict.get(action_key)
+        if self.stored_action_bound:
+            bound_action = transition.get(action_key)
+            bound_log_prob = _stored_action_log_prob(distribution, bound_action, batch)
+        else:
+            bound_action, bound_log_prob = fresh_action, fresh_log_prob
+
+        log_q_eta, log_q_chi, bound_q_eta, bound_q_chi = self._predictor_log_probs(
+            z_history, z_next, stored_actions, bound_action, last, alpha
+        )
+        bound_state = log_q_eta.detach() - log_f_next.detach()
+        bound_action_term = log_q_chi.detach() - bound_log_prob.detach()
+        bound = (1 - m) * bound_state + m * bound_action_term
+
+        # Critic: soft Bellman target on the regularised reward.
+        observations_now = transition.select(*self._observation_keys)
+        observations_next = next_transition.select(*self._observation_keys)
+        not_terminated = 1.0 - next_transition.get(self.tensor_keys.terminated).reshape(batch).float()
+        reward = next_transition.get(self.tensor_keys.reward).reshape(batch)
+        with torch.no_grad():
+            next_q_target = self._q_values(
+                observations_next, next_action.detach(), self.target_qvalue_network_params
+            )
+            next_value = (next_q_target - beta * next_log_prob.detach()).min(0).values
+            q_target = reward + alpha * bound + self.gamma * not_terminated * next_value
+        q_value = self._q_values(observations_now, transition.get(action_key), self.qvalue_network_params)
+        loss_qvalue = distance_loss(
+            q_value, q_target.expand_as(q_value), loss_function=self.loss_function
+        ).sum(0)
+
+        # Actor: the negated eq:actor loss, critic frozen.
+        next_q = self._q_values(
+            observations_next, next_action, self.qvalue_network_params.detach()
+        ).min(0).values
+        bound_for_actor = (1 - m) * (bound_q_eta - log_f_next) + m * (bound_q_chi - bound_log_prob)
+        objective = (
+            -beta * bound_log_prob
+            + alpha * bound_for_actor
+            + self.gamma * not_terminated * (next_q - beta * next_log_prob)
+        )
+        loss_actor = -objective
+        loss_predictor = -(log_q_eta + log_q_chi)
+
+        if self.fixed_alpha:
+            loss_tc_alpha = torch.zeros_like(bound)
+        else:
+            loss_tc_alpha = self.log_alpha.exp() * (bound - self.target_bound)
+        loss_entropy = -self.log_beta * (fresh_log_prob.detach() + self.target_entropy)
+
+        losses = {
+            "loss_qvalue": loss_qvalue,
+            "loss_actor": loss_actor,
+            "loss_predictor": loss_predictor,
+            "loss_tc_alpha": loss_tc_alpha,
+            "loss_entropy": loss_entropy,
+        }
+        diagnostics = {
+            "bound": bound,
+            "bound_state": bound_state,
+            "bound_action": bound_action_term,
+            "alpha": alpha.expand(batch),
+            "beta": beta.expand(batch),
+            "entropy": -fresh_log_prob.detach(),
+            "q_value": q_value.detach().min(0).values,
+            "q_target": q_target,
+            "predictor_nll": -(log_q_eta + log_q_chi).detach(),
+        }
+        if self.reduction == "none":
+            return TensorDict({**losses, **diagnostics}, [batch])
+        out = {key: _reduce(value, self.reduction) for key, value in losses.items()}
+        out.update({key: value.mean() for key, value in diagnostics.items()})
+        out["q_target_std"] = q_target.std()
+        return TensorDict(out, [])
+
+
+def _stored_action_log_prob(distribution, stored_action: Tensor, batch: int) -> Tensor:
+    """log pi(a_t | s_t) of the stored action under the first half of a [2, B] policy distribution."""
+    limit = 1.0 - 1e-6
+    low = distribution.low if hasattr(distribution, "low") else -1.0
+    high = distribution.high if hasattr(distribution, "high") else 1.0
+    action = torch.maximum(torch.minimum(stored_action, high * limit), low * limit)
+    both = torch.stack([action, action])
+    return distribution.log_prob(both)[0].reshape(batch)
+
+
+def _frozen(module: nn.Module):
+    """Context in which ``module`` runs with detached parameters: gradients reach its inputs only."""
+    return TensorDict.from_module(module).detach().to_module(module)
+
+
+def _check_arguments(
+    *,
+    history_length: int,
+    bound_weight: float,
+    alpha_init: float,
+    fixed_alpha: bool,
+    entropy_init: float,
+    gamma: float,
+    loss_function: str,
+    reduction: str,
+    num_qvalue_nets: int,
+) -> None:
+    if not isinstance(history_length, int) or isinstance(history_length, bool) or history_length < 1:
+        raise ValueError(f"history_length must be an integer >= 1, got {history_length!r}.")
+    if not 0.0 <= bound_weight <= 1.0:
+        raise ValueError(f"bound_weight (m) must lie in [0, 1], got {bound_weight!r}.")
+    if fixed_alpha and alpha_init < 0:
+        raise ValueError(f"alpha_init must be >= 0 with fixed_alpha=True, got {alpha_init!r}.")
+    if not fixed_alpha and alpha_init <= 0:
+        raise ValueError(f"alpha_init must be > 0 (alpha is learned as log alpha), got {alpha_init!r}.")
+    if entropy_init <= 0:
+        raise ValueError(f"entropy_init must be > 0 (beta is learned as log beta), got {entropy_init!r}.")
+    if not 0.0 <= gamma <= 1.0:
+        raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}.")
+    if loss_function not in _LOSS_FUNCTIONS:
+        raise ValueError(f"loss_function must be one of {_LOSS_FUNCTIONS}, got {loss_function!r}.")
+    if reduction not in _REDUCTIONS:
+        raise ValueError(f"reduction must be one of {_REDUCTIONS}, got {reduction!r}.")
+    if num_qvalue_nets < 1:
+        raise ValueError(f"num_qvalue_nets must be >= 1, got {num_qvalue_nets!r}.")
