@@ -130,6 +130,13 @@ class MTCNetworks:
     dynamics_predictor: LatentDynamicsPredictor | None
     action_predictor: ActionPredictor | None
 
+    def to(self, device: torch.device | str) -> MTCNetworks:
+        """Moves every network to ``device`` in place (shared parameters stay shared)."""
+        for module in vars(self).values():
+            if module is not None:
+                module.to(device)
+        return self
+
 
 def make_mtc_networks(
     observation_dim: int,

@@ -1,0 +1,14 @@
+# MTC (paper): state and action bounds, history 8
+name: mtc
+preset: mtc
+history_length: 8
+bound_weight: 1.0e-6
+target_bound: ${env.target_bound}
+alpha_init: 1.0e-6
+alpha_lr: 1.0e-4
+entropy_init: 0.1
+target_entropy: auto
+gamma: 0.99
+loss_function: l2
+fused_predictor_pass: true
+stored_action_bound: false

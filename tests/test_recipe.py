@@ -1,0 +1,161 @@
+"""End-to-end runs of ``recipes/mtc_sac.py`` on real environments, at a tiny size."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_mtc.training import load_policy, safe_load
+
+ROOT = Path(__file__).resolve().parents[1]
+RECIPE = ROOT / "recipes" / "mtc_sac.py"
+TINY = [
+    "network.actor_hidden=[32,32]",
+    "network.critic_hidden=[32,32]",
+    "network.encoder_hidden=[32,32]",
+    "network.predictor_lstm_hidden=16",
+    "network.predictor_mlp_hidden=[16,16]",
+    "network.latent_dim=8",
+    "env.batch_size=16",
+    "env.episode_length=100",
+    "collector.init_random_frames=200",
+    "eval.episodes=2",
+    "logger.interval_frames=100",
+]
+# tiny networks: one thread each is faster than contending for the cores
+ENV = {**os.environ, "MUJOCO_GL": "egl", "RL_WARNINGS": "0", "OMP_NUM_THREADS": "1"}
+
+
+def run_recipe(run_dir: Path, *overrides: str, check: bool = True, timeout: float = 300) -> subprocess.CompletedProcess:
+    resuming = any(o.startswith("resume=") for o in overrides)
+    command = [sys.executable, str(RECIPE), *([] if resuming else [*TINY, f"hydra.run.dir={run_dir}"]), *overrides]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=ENV, cwd=ROOT)
+    if check and result.returncode != 0:
+        raise AssertionError(f"recipe failed ({result.returncode}):\n{result.stderr[-4000:]}")
+    return result
+
+
+def read_metrics(run_dir: Path) -> list[dict[str, str]]:
+    with open(run_dir / "metrics.csv", newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def check_run_folder(run_dir: Path, frames: int, history: int) -> list[dict[str, str]]:
+    assert (run_dir / "config.yaml").read_text().strip()
+    rows = read_metrics(run_dir)
+    logged = [int(row["frames"]) for row in rows]
+    assert logged == sorted(set(logged)) and logged[-1] == frames
+    assert any(row["eval_return"] for row in rows)
+    assert any(row["loss_qvalue"] for row in rows)
+    assert (run_dir / "learning_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    checkpoint = safe_load(sorted((run_dir / "checkpoints").glob("checkpoint_*.pt"))[-1])
+    assert checkpoint["frames"] == frames
+    actor, payload = load_policy(run_dir / "policy.pt")
+    observation = torch.randn(3, payload["observation_dim"])
+    action = actor(TensorDict({"observation": observation}, [3]))["action"]
+    assert action.shape == (3, payload["action_low"].numel()) and (action.abs() <= 1).all()
+    assert history >= 1
+    return rows
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "algo, history",
+    [("mtc", 3), ("mtc_noa", 3), ("rpc", 1), ("sac", 1)],
+)
+def test_each_algo_trains_on_finger_spin(tmp_path, algo, history):
+    overrides = [f"algo={algo}", "collector.total_frames=400", "eval.interval_frames=400",
+                 "checkpoint.interval_frames=400"]
+    if algo in ("mtc", "mtc_noa"):
+        overrides.append(f"algo.history_length={history}")
+    run_recipe(tmp_path, *overrides)
+    rows = check_run_folder(tmp_path, 400, history)
+    bound_logged = any(row["bound"] for row in rows)
+    assert bound_logged == (algo != "sac")
+    assert any(row["beta"] for row in rows)  # SACLoss's temperature is logged as beta too
+
+
+@pytest.mark.slow
+def test_metaworld_task_trains_and_logs_success(tmp_path):
+    run_recipe(
+        tmp_path,
+        "env=metaworld/drawer-open",
+        "algo.history_length=2",
+        "collector.total_frames=300",
+        "eval.interval_frames=300",
+        "checkpoint.interval_frames=300",
+    )
+    rows = check_run_folder(tmp_path, 300, 2)
+    assert rows[-1]["eval_success"] in ("0.0", "0.5", "1.0")
+
+
+@pytest.mark.slow
+def test_sigkill_mid_run_resumes_from_last_checkpoint(tmp_path):
+    overrides = ["algo.history_length=2", "collector.total_frames=1200", "eval.interval_frames=600",
+                 "checkpoint.interval_frames=300", f"hydra.run.dir={tmp_path}"]
+    process = subprocess.Popen(
+        [sys.executable, str(RECIPE), *TINY, *overrides],
+        cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    first_checkpoint = tmp_path / "checkpoints" / "checkpoint_000000000300.pt"
+    deadline = time.time() + 240
+    while not first_checkpoint.exists() and time.time() < deadline and process.poll() is None:
+        time.sleep(0.2)
+    time.sleep(1.0)  # let it get past the checkpoint, mid-way to the next one
+    assert process.poll() is None, "the run finished before it could be killed"
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    killed_at = safe_load(sorted((tmp_path / "checkpoints").glob("checkpoint_*.pt"))[-1])["frames"]
+    assert killed_at < 1200
+
+    run_recipe(tmp_path, f"resume={tmp_path}")
+    rows = check_run_folder(tmp_path, 1200, 2)
+    frames = [int(row["frames"]) for row in rows]
+    assert frames == list(range(100, 1201, 100))  # every row once, none torn
+    assert all(len(row) == len(rows[0]) and None not in row.values() for row in rows)
+    updates = [int(row["updates"]) for row in rows]
+    assert updates == sorted(updates)  # the update counter continued
+
+
+def test_unknown_env_lists_the_available_ones(tmp_path):
+    result = run_recipe(tmp_path, "env=dmc/finger_spn", check=False)
+    assert result.returncode != 0
+    assert "finger_spn" in result.stderr and "finger_spin" in result.stderr and "walker_walk" in result.stderr
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["algo.history_length=8", "env.episode_length=5"], "algo.history_length=8 is longer than an episode"),
+        (["collector.frames_per_batch=7"], "is not a multiple of collector.frames_per_batch=7"),
+        (["env.batch_size=0"], "env.batch_size must be a positive integer"),
+        (["replay.capacity=10"], "more than replay.capacity=10"),
+    ],
+)
+def test_bad_configs_fail_before_any_work(tmp_path, overrides, message):
+    result = run_recipe(tmp_path, *overrides, check=False)
+    assert result.returncode != 0
+    assert message in result.stderr
+    assert not (tmp_path / "checkpoints").exists()
+
+
+@pytest.mark.slow
+def test_resume_with_another_config_is_refused(tmp_path):
+    run_recipe(tmp_path, "algo.history_length=2", "collector.total_frames=300", "eval.interval_frames=300",
+               "checkpoint.interval_frames=300")
+    result = run_recipe(tmp_path, f"resume={tmp_path}", "algo.history_length=2", "seed=5", check=False)
+    assert result.returncode != 0
+    assert "trained with another configuration" in result.stderr and "seed: 0 -> 5" in result.stderr
+
+
+def test_resume_from_a_folder_without_a_run(tmp_path):
+    result = run_recipe(tmp_path, f"resume={tmp_path}", check=False)
+    assert result.returncode != 0
+    assert "is not a training run folder" in result.stderr

@@ -1,0 +1,291 @@
+"""PNG figures in the style of the paper's evaluation.
+
+Figures are drawn on :class:`matplotlib.figure.Figure` objects rendered by the Agg
+canvas, so no ``pyplot`` state or global backend is touched and no display is needed.
+Every function writes one PNG and returns its path.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from numpy.typing import ArrayLike
+
+from torchrl_mtc.metrics._arrays import as_score_dict, to_numpy
+from torchrl_mtc.metrics.statistics import (
+    IntervalEstimate,
+    PerformanceProfile,
+    mean_confidence_interval,
+)
+
+__all__ = [
+    "plot_interval_estimates",
+    "plot_normalised_sizes",
+    "plot_performance_profiles",
+    "plot_robustness_curves",
+    "plot_trajectories",
+]
+
+
+def _figure(width: float, height: float, rows: int = 1):
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(width, height), layout="constrained")
+    return figure, figure.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+
+
+def _save(figure, path: str | os.PathLike) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, format="png", dpi=120)
+    return path
+
+
+def _check_methods(values: Mapping, name: str) -> None:
+    if not values:
+        raise ValueError(f"{name} is empty: expected at least one method.")
+
+
+def plot_trajectories(
+    states: Mapping[str, ArrayLike | torch.Tensor],
+    actions: Mapping[str, ArrayLike | torch.Tensor],
+    path: str | os.PathLike,
+    state_dims: Sequence[int] = (0,),
+    action_dims: Sequence[int] = (0,),
+    num_steps: int | None = None,
+) -> Path:
+    """State and action trajectories of several methods (paper, Figure 1).
+
+    One subplot per chosen dimension (state dimensions first, then action dimensions),
+    time step on the x axis, one line per method.
+
+    Args:
+        states: ``{method: [T, obs_dim]}`` states of one trajectory per method.
+        actions: ``{method: [T, act_dim]}`` actions, same methods as ``states``.
+        path: the PNG file to write.
+        state_dims: state dimensions to plot.
+        action_dims: action dimensions to plot.
+        num_steps: plot only the first ``num_steps`` steps (all when ``None``).
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Examples:
+        >>> import numpy as np, tempfile, os
+        >>> t = np.linspace(0, 20, 200)[:, None]
+        >>> out = os.path.join(tempfile.mkdtemp(), "trajectories.png")
+        >>> plot_trajectories({"mtc": np.sin(t)}, {"mtc": np.cos(t)}, out).stat().st_size > 0
+        True
+    """
+    _check_methods(states, "states")
+    if set(states) != set(actions):
+        raise ValueError(
+            f"states and actions name different methods: {sorted(states)} != {sorted(actions)}."
+        )
+    if not state_dims and not action_dims:
+        raise ValueError("state_dims and action_dims are both empty: nothing to plot.")
+    if num_steps is not None and num_steps <= 0:
+        raise ValueError(f"num_steps must be positive, got {num_steps}.")
+    panels = [("state", states, dim) for dim in state_dims]
+    panels += [("action", actions, dim) for dim in action_dims]
+    figure, axes = _figure(8.0, 1.8 * len(panels), rows=len(panels))
+    for axis, (kind, values, dim) in zip(axes, panels, strict=True):
+        for method in states:
+            array = to_numpy(values[method])
+            array = array[:, None] if array.ndim == 1 else array
+            if array.ndim != 2 or not 0 <= dim < array.shape[1]:
+                raise ValueError(
+                    f"{kind} dimension {dim} is out of range for {method!r} with "
+                    f"{kind}s of shape {array.shape}."
+                )
+            axis.plot(array[:num_steps, dim], label=method, linewidth=1.0)
+        axis.set_ylabel(f"{kind} {dim}")
+    axes[-1].set_xlabel("time step")
+    axes[0].legend(loc="upper right", fontsize="small", ncols=min(len(states), 6))
+    return _save(figure, path)
+
+
+def plot_robustness_curves(
+    levels: ArrayLike,
+    scores: Mapping[str, ArrayLike],
+    path: str | os.PathLike,
+    confidence: float = 0.9,
+    xlabel: str = "perturbation level",
+    ylabel: str = "normalised score",
+    title: str | None = None,
+) -> Path:
+    """Score against perturbation level with a confidence band (paper, Figure 2).
+
+    Each line is the mean over seeds, the band its Student-t interval
+    (:func:`~torchrl_mtc.metrics.mean_confidence_interval`).
+
+    Args:
+        levels: ``[num_levels]`` perturbation strengths (noise std, mass scale, ...).
+        scores: ``{method: [num_seeds, num_levels]}``, e.g. per-seed normalised scores
+            averaged over tasks.
+        path: the PNG file to write.
+        confidence: coverage of the bands.
+        xlabel: x axis label.
+        ylabel: y axis label.
+        title: figure title.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Examples:
+        >>> import numpy as np, tempfile, os
+        >>> out = os.path.join(tempfile.mkdtemp(), "robustness.png")
+        >>> scores = {"mtc": [[1.0, 0.8], [0.9, 0.7]]}
+        >>> plot_robustness_curves([0.0, 0.1], scores, out).exists()
+        True
+    """
+    levels = to_numpy(levels).astype(np.float64)
+    arrays = as_score_dict(scores, "scores")
+    for method, array in arrays.items():
+        if levels.ndim != 1 or array.shape[1] != levels.size:
+            raise ValueError(
+                f"scores[{method!r}] has {array.shape[1]} levels but levels has shape "
+                f"{levels.shape}."
+            )
+    figure, (axis,) = _figure(5.0, 3.5)
+    for method, array in arrays.items():
+        mean, half_width = mean_confidence_interval(array, confidence=confidence)
+        (line,) = axis.plot(levels, mean, marker="o", label=method)
+        axis.fill_between(
+            levels, mean - half_width, mean + half_width, color=line.get_color(), alpha=0.2
+        )
+    axis.set_xlabel(xlabel)
+    axis.set_ylabel(ylabel)
+    if title is not None:
+        axis.set_title(title)
+    axis.legend(fontsize="small")
+    return _save(figure, path)
+
+
+def plot_normalised_sizes(
+    sizes: Mapping[str, ArrayLike],
+    task_names: Sequence[str],
+    path: str | os.PathLike,
+    confidence: float = 0.9,
+) -> Path:
+    """Grouped bars of normalised compressed sizes per task (paper, Figure 3).
+
+    One group per task, one bar per method: the mean over trajectories with its
+    Student-t interval as error bar.
+
+    Args:
+        sizes: ``{method: [num_trajectories, num_tasks]}`` sizes, e.g. from
+            :func:`~torchrl_mtc.metrics.normalise_by_largest`.
+        task_names: one name per task.
+        path: the PNG file to write.
+        confidence: coverage of the error bars.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Examples:
+        >>> import tempfile, os
+        >>> out = os.path.join(tempfile.mkdtemp(), "sizes.png")
+        >>> plot_normalised_sizes({"mtc": [0.5, 0.6], "sac": [0.9, 1.0]}, ["walker"], out).exists()
+        True
+    """
+    arrays = as_score_dict(sizes, "sizes")
+    num_tasks = next(iter(arrays.values())).shape[1]
+    if len(task_names) != num_tasks:
+        raise ValueError(
+            f"got {len(task_names)} task names for {num_tasks} tasks: {list(task_names)}."
+        )
+    width = 0.8 / len(arrays)
+    positions = np.arange(num_tasks)
+    figure, (axis,) = _figure(max(4.0, 1.2 * num_tasks), 3.5)
+    for index, (method, array) in enumerate(arrays.items()):
+        mean, half_width = mean_confidence_interval(array, confidence=confidence)
+        offset = (index - (len(arrays) - 1) / 2) * width
+        axis.bar(positions + offset, mean, width, yerr=half_width, capsize=3, label=method)
+    axis.set_xticks(positions, list(task_names), rotation=30, ha="right")
+    axis.set_ylabel("normalised compressed size")
+    axis.legend(fontsize="small")
+    return _save(figure, path)
+
+
+def plot_interval_estimates(
+    estimates: Mapping[str, IntervalEstimate],
+    path: str | os.PathLike,
+    xlabel: str = "IQM of normalised score",
+) -> Path:
+    """Horizontal bars of point estimates with their confidence intervals.
+
+    Args:
+        estimates: ``{method: IntervalEstimate}``, e.g. from
+            :func:`~torchrl_mtc.metrics.interquartile_mean`.
+        path: the PNG file to write.
+        xlabel: x axis label.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Examples:
+        >>> import tempfile, os
+        >>> out = os.path.join(tempfile.mkdtemp(), "iqm.png")
+        >>> plot_interval_estimates({"mtc": IntervalEstimate(0.9, 0.8, 0.95)}, out).exists()
+        True
+    """
+    _check_methods(estimates, "estimates")
+    methods = list(estimates)
+    points = np.array([estimates[m].point for m in methods])
+    errors = np.array(
+        [
+            [estimates[m].point - estimates[m].lower, estimates[m].upper - estimates[m].point]
+            for m in methods
+        ]
+    ).T
+    if np.any(errors < 0):
+        raise ValueError(f"every interval must contain its point estimate, got {dict(estimates)}.")
+    figure, (axis,) = _figure(5.0, 0.5 * len(methods) + 1.2)
+    axis.barh(np.arange(len(methods)), points, xerr=errors, capsize=4, color="C0", alpha=0.7)
+    axis.set_yticks(np.arange(len(methods)), methods)
+    axis.invert_yaxis()
+    axis.set_xlabel(xlabel)
+    return _save(figure, path)
+
+
+def plot_performance_profiles(
+    profiles: Mapping[str, PerformanceProfile],
+    path: str | os.PathLike,
+    xlabel: str = r"normalised score $\tau$",
+) -> Path:
+    """Performance profiles ``P(score > tau)`` with their confidence bands.
+
+    Args:
+        profiles: ``{method: PerformanceProfile}``, e.g. from
+            :func:`~torchrl_mtc.metrics.performance_profiles`.
+        path: the PNG file to write.
+        xlabel: x axis label.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Examples:
+        >>> import numpy as np, tempfile, os
+        >>> out = os.path.join(tempfile.mkdtemp(), "profiles.png")
+        >>> taus = np.array([0.0, 1.0])
+        >>> profile = PerformanceProfile(taus, np.array([1.0, 0.2]), taus * 0, taus * 0 + 1)
+        >>> plot_performance_profiles({"mtc": profile}, out).exists()
+        True
+    """
+    _check_methods(profiles, "profiles")
+    figure, (axis,) = _figure(5.0, 3.5)
+    for method, profile in profiles.items():
+        (line,) = axis.plot(profile.taus, profile.fraction, label=method)
+        axis.fill_between(
+            profile.taus, profile.lower, profile.upper, color=line.get_color(), alpha=0.2
+        )
+    axis.set_xlabel(xlabel)
+    axis.set_ylabel(r"fraction of runs with score $> \tau$")
+    axis.set_ylim(0.0, 1.02)
+    axis.legend(fontsize="small")
+    return _save(figure, path)
