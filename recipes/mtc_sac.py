@@ -23,11 +23,13 @@ from mtc_sac_utils import (
     make_networks,
     make_replay,
     make_task_env,
+    optimizer_groups,
     prepare_run,
     record_episodes,
     resolve_device,
     restore_checkpoint,
     save_checkpoint,
+    save_final_policy,
     seed_everything,
 )
 from omegaconf import DictConfig
@@ -41,9 +43,7 @@ from torchrl_mtc.training import (
     evaluate,
     make_collector,
     make_optimizers,
-    observation_dim,
     plot_learning_curve,
-    save_policy,
 )
 
 
@@ -58,7 +58,7 @@ def main(cfg: DictConfig) -> None:
     networks = make_networks(cfg, train_env, device)
     loss = make_loss_module(cfg, networks, train_env)
     loss_keys = [key for key in loss.out_keys if key.startswith("loss_")]
-    optimizers = make_optimizers(loss, cfg.optim.lr, cfg.algo.get("alpha_lr"))
+    optimizers = make_optimizers(optimizer_groups(loss, networks, cfg), cfg.optim.lr, cfg.algo.get("alpha_lr"))
     target_update = SoftUpdate(loss, tau=cfg.optim.tau)
     replay = make_replay(cfg, device)
     checkpoints = CheckpointManager(run_dir / "checkpoints", cfg.checkpoint.keep_last)
@@ -136,14 +136,7 @@ def main(cfg: DictConfig) -> None:
         run_evaluation()
     if progress.frames % cfg.checkpoint.interval_frames:
         save_checkpoint(checkpoints, cfg, progress, loss, optimizers, replay, last_traj_id)
-    save_policy(
-        run_dir / "policy.pt",
-        networks,
-        observation_dim=observation_dim(train_env),
-        encoder_hidden=cfg.network.encoder_hidden,
-        actor_hidden=cfg.network.actor_hidden,
-        metadata={"task": cfg.env.name, "family": cfg.env.family, "algo": cfg.algo.name, "seed": cfg.seed},
-    )
+    save_final_policy(run_dir, cfg, networks, train_env)
     plot_learning_curve(run_dir / "metrics.csv", run_dir / "learning_curve.png", title=cfg.run_name)
     print(f"run folder: {run_dir}")
 

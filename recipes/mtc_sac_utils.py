@@ -20,8 +20,14 @@ from torchrl.envs import EnvBase
 from torchrl.objectives import LossModule, SACLoss
 
 from torchrl_mtc.data import make_slice_replay_buffer
+from torchrl_mtc.data.pixel_replay import make_pixel_slice_replay_buffer
 from torchrl_mtc.modules import MTCNetworks, make_mtc_networks
-from torchrl_mtc.objectives import MTCLoss, make_loss
+from torchrl_mtc.modules.pixels import (
+    RandomShiftTransform,
+    make_pixel_mtc_networks,
+    pixel_parameter_groups,
+)
+from torchrl_mtc.objectives import MTCLoss, loss_parameter_groups, make_loss
 from torchrl_mtc.training import (
     ENV_FAMILIES,
     CheckpointManager,
@@ -29,6 +35,7 @@ from torchrl_mtc.training import (
     make_env,
     observation_dim,
     rng_state,
+    save_policy,
     set_rng_state,
 )
 
@@ -210,8 +217,13 @@ def _perturbation(cfg: DictConfig) -> dict[str, Any]:
     return {key: value for key, value in values.items() if value not in (None, 0, 0.0)}
 
 
+def uses_pixels(cfg: DictConfig) -> bool:
+    return cfg.env.family == "dmc_pixels"
+
+
 def make_task_env(cfg: DictConfig, seed: int, *, train: bool, device: torch.device | str = "cpu") -> EnvBase:
     """The training env (with the configured perturbations) or the clean evaluation env."""
+    pixels = cfg.env.get("pixels") or {}
     return make_env(
         cfg.env.family,
         cfg.env.task,
@@ -219,13 +231,40 @@ def make_task_env(cfg: DictConfig, seed: int, *, train: bool, device: torch.devi
         domain=cfg.env.domain,
         episode_length=cfg.env.episode_length,
         perturbation=_perturbation(cfg) if train else None,
+        frame_stack=pixels.get("frame_stack", 3),
+        action_repeat=pixels.get("action_repeat"),
         device=device,
     )
+
+
+def pixel_trunk_arguments(cfg: DictConfig) -> dict[str, int]:
+    """The SAC-AE trunk's sizes of a pixel task (``env.pixels``)."""
+    pixels = cfg.env.pixels
+    return {
+        "frame_stack": pixels.frame_stack,
+        "feature_dim": pixels.feature_dim,
+        "num_conv_layers": pixels.num_conv_layers,
+        "num_filters": pixels.num_filters,
+        "image_size": pixels.image_size,
+    }
 
 
 def make_networks(cfg: DictConfig, env: EnvBase, device: torch.device) -> MTCNetworks:
     net, algo = cfg.network, cfg.algo
     regularised = algo.preset != "sac"
+    if uses_pixels(cfg):
+        return make_pixel_mtc_networks(
+            env.action_spec,
+            latent_dim=net.latent_dim,
+            encoder_hidden=tuple(net.encoder_hidden),
+            actor_hidden=tuple(net.actor_hidden),
+            critic_hidden=tuple(net.critic_hidden),
+            predictor_lstm_hidden=net.predictor_lstm_hidden,
+            predictor_mlp_hidden=tuple(net.predictor_mlp_hidden),
+            dynamics_predictor=regularised,
+            action_predictor=regularised and algo.bound_weight > 0,
+            **pixel_trunk_arguments(cfg),
+        ).to(device)
     return make_mtc_networks(
         observation_dim(env),
         env.action_spec,
@@ -247,7 +286,25 @@ def make_loss_module(cfg: DictConfig, networks: MTCNetworks, env: EnvBase) -> Lo
     return make_loss(algo.preset, networks, **arguments)
 
 
+def optimizer_groups(loss: LossModule, networks: MTCNetworks, cfg: DictConfig) -> dict[str, list]:
+    """Parameters per loss key; a pixel trunk is stepped with the critic that trains it."""
+    groups = loss_parameter_groups(loss)
+    if uses_pixels(cfg):
+        groups = pixel_parameter_groups(groups, networks.encoder.trunk.trunk)
+    return groups
+
+
 def make_replay(cfg: DictConfig, device: torch.device) -> TensorDictReplayBuffer:
+    if uses_pixels(cfg):
+        return make_pixel_slice_replay_buffer(
+            cfg.replay.capacity,
+            cfg.algo.history_length,
+            cfg.env.batch_size,
+            frame_stack=cfg.env.pixels.frame_stack,
+            scratch_dir=cfg.replay.scratch_dir,
+            augmentation=RandomShiftTransform(pad=cfg.env.pixels.random_shift),
+            device=device,
+        )
     return make_slice_replay_buffer(
         cfg.replay.capacity,
         cfg.algo.history_length,
@@ -315,6 +372,19 @@ def record_episodes(batch: TensorDictBase, progress: Progress) -> None:
 
 
 # ----------------------------------------------------------------------------- checkpoints
+def save_final_policy(run_dir: Path, cfg: DictConfig, networks: MTCNetworks, env: EnvBase) -> Path:
+    key = networks.encoder.in_keys[0]
+    return save_policy(
+        run_dir / "policy.pt",
+        networks,
+        observation_shape=env.observation_spec[key].shape,
+        encoder_hidden=cfg.network.encoder_hidden,
+        actor_hidden=cfg.network.actor_hidden,
+        pixel_trunk=pixel_trunk_arguments(cfg) if uses_pixels(cfg) else None,
+        metadata={"task": cfg.env.name, "family": cfg.env.family, "algo": cfg.algo.name, "seed": cfg.seed},
+    )
+
+
 def save_checkpoint(
     checkpoints: CheckpointManager,
     cfg: DictConfig,

@@ -58,6 +58,7 @@ def check_run_folder(run_dir: Path, frames: int, history: int) -> list[dict[str,
     checkpoint = safe_load(sorted((run_dir / "checkpoints").glob("checkpoint_*.pt"))[-1])
     assert checkpoint["frames"] == frames
     actor, payload = load_policy(run_dir / "policy.pt")
+    assert payload["observation_shape"] == [payload["observation_dim"]]
     observation = torch.randn(3, payload["observation_dim"])
     action = actor(TensorDict({"observation": observation}, [3]))["action"]
     assert action.shape == (3, payload["action_low"].numel()) and (action.abs() <= 1).all()
@@ -159,3 +160,25 @@ def test_resume_from_a_folder_without_a_run(tmp_path):
     result = run_recipe(tmp_path, f"resume={tmp_path}", check=False)
     assert result.returncode != 0
     assert "is not a training run folder" in result.stderr
+
+
+@pytest.mark.slow
+def test_pixel_task_trains_end_to_end(tmp_path):
+    run_recipe(
+        tmp_path,
+        "env=dmc_pixels/finger_spin",
+        "env.batch_size=4",
+        "env.episode_length=50",
+        "collector.init_random_frames=100",
+        "collector.total_frames=200",
+        "eval.interval_frames=200",
+        "eval.episodes=1",
+        "checkpoint.interval_frames=200",
+    )
+    rows = read_metrics(tmp_path)
+    assert [int(row["frames"]) for row in rows] == [100, 200] and rows[-1]["eval_return"]
+    assert rows[-1]["bound"] and float(rows[-1]["updates"]) > 0
+    actor, payload = load_policy(tmp_path / "policy.pt")
+    assert payload["observation_shape"] == [9, 84, 84] and payload["pixel_trunk"]["frame_stack"] == 3
+    pixels = torch.randint(0, 256, (2, 9, 84, 84), dtype=torch.uint8)
+    assert actor(TensorDict({"pixels": pixels}, [2]))["action"].shape == (2, 1)

@@ -1,8 +1,9 @@
 # MTC (paper): state and action bounds, history 8
 name: mtc
 preset: mtc
-history_length: 8
-bound_weight: 1.0e-6
+# tasks may set their own (pixel tasks: 3 or 5)
+history_length: ${oc.select:env.history_length,8}
+bound_weight: ${oc.select:env.bound_weight,1.0e-6}
 target_bound: ${env.target_bound}
 alpha_init: 1.0e-6
 alpha_lr: 1.0e-4

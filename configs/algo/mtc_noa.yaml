@@ -1,7 +1,8 @@
 # MTC-NoA ablation: no action predictor (m = 0)
 name: mtc_noa
 preset: mtc_noa
-history_length: 8
+# tasks may set their own (pixel tasks: 3 or 5)
+history_length: ${oc.select:env.history_length,8}
 bound_weight: 0.0
 target_bound: ${env.target_bound}
 alpha_init: 1.0e-6

@@ -139,7 +139,7 @@ class MTCNetworks:
 
 
 def make_mtc_networks(
-    observation_dim: int,
+    observation_dim: int | None,
     action_spec: TensorSpec,
     *,
     latent_dim: int = 30,
@@ -152,8 +152,14 @@ def make_mtc_networks(
     action_predictor: bool = True,
     encoder_trunk: nn.Module | None = None,
     encoder_in_features: int | None = None,
+    observation_key: NestedKey = "observation",
+    critic: ValueOperator | None = None,
 ) -> MTCNetworks:
     """Builds encoder, policy, collection actor, critic and predictors with the paper's sizes.
+
+    ``observation_dim`` is the size of the flat ``observation_key`` entry. For other
+    observations (pixels) pass the encoder's ``encoder_trunk`` with its output size
+    ``encoder_in_features`` and a ``critic``; ``observation_dim`` may then be ``None``.
 
     Examples:
         >>> from torchrl.data import Bounded
@@ -163,18 +169,23 @@ def make_mtc_networks(
         ['action_predictor', 'actor', 'dynamics_predictor', 'encoder', 'policy', 'qvalue']
     """
     action_dim = action_spec.shape[-1]
+    if critic is None and observation_dim is None:
+        raise ValueError("observation_dim is needed to build the critic; pass it, or pass a critic.")
     encoder = GaussianEncoder(
         encoder_in_features or observation_dim,
         latent_dim,
         encoder_hidden,
+        in_key=observation_key,
         trunk=encoder_trunk,
     )
     policy = make_policy(latent_dim, action_spec, actor_hidden)
+    if critic is None:
+        critic = make_critic(observation_dim, action_dim, critic_hidden, observation_key=observation_key)
     return MTCNetworks(
         encoder=encoder,
         policy=policy,
         actor=make_actor(encoder, policy),
-        qvalue=make_critic(observation_dim, action_dim, critic_hidden),
+        qvalue=critic,
         dynamics_predictor=LatentDynamicsPredictor(
             latent_dim, action_dim, predictor_lstm_hidden, predictor_mlp_hidden
         )

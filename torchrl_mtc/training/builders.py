@@ -12,12 +12,11 @@ from torchrl.data import Categorical
 from torchrl.envs import EnvBase, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.gym_like import BaseInfoDictReader
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from torchrl.objectives import LossModule
 
 from torchrl_mtc.envs import apply_perturbations, make_dmc_env, make_gym_env, make_metaworld_env
-from torchrl_mtc.objectives import loss_parameter_groups
+from torchrl_mtc.envs.pixels import make_dmc_pixel_env
 
-ENV_FAMILIES = ("dmc", "metaworld", "gym")
+ENV_FAMILIES = ("dmc", "dmc_pixels", "metaworld", "gym")
 SUCCESS_KEY = "success"
 
 
@@ -41,12 +40,16 @@ def make_env(
     domain: str | None = None,
     episode_length: int | None = None,
     perturbation: Mapping[str, Any] | None = None,
+    frame_stack: int = 3,
+    action_repeat: int | None = None,
     device: torch.device | str = "cpu",
 ) -> TransformedEnv:
     """One env of a family with a flat float32 ``"observation"``, episode returns and steps.
 
     Args:
-        family: ``"dmc"`` (``domain`` and ``task``), ``"metaworld"`` (a v3 task name, which also
+        family: ``"dmc"`` (``domain`` and ``task``), ``"dmc_pixels"`` (the same, observed as
+            ``frame_stack`` stacked uint8 frames under ``"pixels"``, with the PlaNet action repeat
+            unless ``action_repeat`` is given), ``"metaworld"`` (a v3 task name, which also
             logs ``"success"``) or ``"gym"`` (a gymnasium id).
         task: the task.
         seed: env seed (initial states, perturbation draws).
@@ -57,10 +60,13 @@ def make_env(
             (for domain randomisation or robustness tests).
         device: env device.
     """
+    if family in ("dmc", "dmc_pixels") and domain is None:
+        raise ValueError(f"family={family!r} needs a domain, e.g. domain='finger', task='spin'.")
     if family == "dmc":
-        if domain is None:
-            raise ValueError("family='dmc' needs a domain, e.g. domain='finger', task='spin'.")
         env = make_dmc_env(domain, task, seed=seed, device=device)
+    elif family == "dmc_pixels":
+        env = make_dmc_pixel_env(domain, task, seed=seed, frame_stack=frame_stack, action_repeat=action_repeat)
+        env = env.to(device)
     elif family == "metaworld":
         env = make_metaworld_env(task, seed=seed, device=device)
         env.base_env.set_info_dict_reader(_MetaWorldSuccessReader())
@@ -105,13 +111,15 @@ def make_collector(
     )
 
 
-def make_optimizers(loss: LossModule, lr: float, alpha_lr: float | None = None) -> dict[str, torch.optim.Adam]:
+def make_optimizers(
+    groups: Mapping[str, list[torch.nn.Parameter]], lr: float, alpha_lr: float | None = None
+) -> dict[str, torch.optim.Adam]:
     """One Adam per loss key over the parameters that key trains (``loss_parameter_groups``).
 
     ``alpha_lr`` is the learning rate of the total-correlation multiplier (``loss_tc_alpha``).
     """
     optimizers = {}
-    for key, params in loss_parameter_groups(loss).items():
+    for key, params in groups.items():
         if params:
             rate = alpha_lr if key == "loss_tc_alpha" and alpha_lr is not None else lr
             optimizers[key] = torch.optim.Adam(params, lr=rate)

@@ -1,0 +1,415 @@
+"""Networks for image observations: the SAC-AE convolutional trunk, its sharing rule, random shifts.
+
+The trunk is shared by the critic and the actor as in SAC-AE and CURL: the critic's TD loss
+trains it, the actor side (MTC's encoder) reads its output detached. Two details make that rule
+hold inside :class:`~torchrl_mtc.objectives.MTCLoss` (and TorchRL's ``SACLoss``):
+
+* The critic holds the trunk *unregistered*. A loss twins its critic with
+  ``LossModule.convert_to_functional(..., expand_dim=2)``, which gives every registered critic
+  parameter an independent, re-sampled copy per Q-network; a registered trunk would become two
+  private trunks that the encoder never sees. Unregistered, one live trunk feeds both Q heads
+  and the target heads (as in DrQ-v2, whose target critic has no encoder of its own).
+* The trunk's gradient passes only while the critic's own parameters are differentiated. The
+  actor's term :math:`\\min_i Q_i(s_{t+1}, a')` calls the critic with detached parameters; the
+  trunk is then frozen too (SAC-AE's ``detach_encoder=True`` in the actor update).
+
+The trunk is registered in the encoder (through :class:`DetachedTrunk`), so moving or saving the
+encoder moves or saves it; :func:`pixel_parameter_groups` hands its parameters to the critic's
+optimizer.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.data import TensorSpec
+from torchrl.envs import Transform
+from torchrl.modules import ValueOperator
+
+from torchrl_mtc.modules._layers import check_positive_int, mlp
+from torchrl_mtc.modules.actor_critic import MTCNetworks, make_mtc_networks
+
+
+def conv_output_size(image_size: int, num_layers: int) -> int:
+    """Side of the trunk's last feature map: one 3x3 stride-2 conv, then 3x3 stride-1 convs."""
+    side = (image_size - 3) // 2 + 1 - 2 * (num_layers - 1)
+    if side < 1:
+        raise ValueError(
+            f"{num_layers} conv layers leave no output on {image_size}x{image_size} images."
+        )
+    return side
+
+
+class SACAEConvTrunk(nn.Module):
+    """The convolutional encoder of SAC-AE (Yarats et al., 2019), used by CURL, RPC and MTC.
+
+    Pixels (uint8 or float, on the 0..255 scale) are divided by 255, then, with the defaults
+    (9 = 3 stacked RGB frames, 84x84):
+
+    ======================================  ==================
+    layer                                   output
+    ======================================  ==================
+    x / 255                                 ``[*, 9, 84, 84]``
+    Conv2d(9, 32, 3, stride=2), ReLU        ``[*, 32, 41, 41]``
+    Conv2d(32, 32, 3, stride=1), ReLU       ``[*, 32, 39, 39]``
+    Conv2d(32, 32, 3, stride=1), ReLU       ``[*, 32, 37, 37]``
+    Conv2d(32, 32, 3, stride=1), ReLU       ``[*, 32, 35, 35]``
+    Flatten                                 ``[*, 39200]``
+    Linear(39200, 50)                       ``[*, 50]``
+    LayerNorm(50), Tanh                     ``[*, 50]``
+    ======================================  ==================
+
+    No padding; any number of leading batch dims.
+
+    Args:
+        in_channels: channels of the input (3 per stacked RGB frame).
+        feature_dim: size of the output features.
+        num_layers: number of conv layers (the first has stride 2).
+        num_filters: channels of every conv layer.
+        image_size: height and width of the input images.
+
+    Examples:
+        >>> import torch
+        >>> trunk = SACAEConvTrunk()
+        >>> trunk(torch.zeros(4, 2, 9, 84, 84, dtype=torch.uint8)).shape
+        torch.Size([4, 2, 50])
+    """
+
+    def __init__(
+        self,
+        in_channels: int = 9,
+        feature_dim: int = 50,
+        num_layers: int = 4,
+        num_filters: int = 32,
+        image_size: int = 84,
+    ) -> None:
+        super().__init__()
+        for name, value in [
+            ("in_channels", in_channels),
+            ("feature_dim", feature_dim),
+            ("num_layers", num_layers),
+            ("num_filters", num_filters),
+            ("image_size", image_size),
+        ]:
+            check_positive_int(name, value)
+        self.in_channels = in_channels
+        self.feature_dim = feature_dim
+        self.image_size = image_size
+        side = conv_output_size(image_size, num_layers)
+        layers: list[nn.Module] = [nn.Conv2d(in_channels, num_filters, 3, stride=2), nn.ReLU()]
+        for _ in range(num_layers - 1):
+            layers += [nn.Conv2d(num_filters, num_filters, 3, stride=1), nn.ReLU()]
+        self.convs = nn.Sequential(*layers, nn.Flatten())
+        self.head = nn.Sequential(
+            nn.Linear(num_filters * side * side, feature_dim), nn.LayerNorm(feature_dim), nn.Tanh()
+        )
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        expected = (self.in_channels, self.image_size, self.image_size)
+        if tuple(pixels.shape[-3:]) != expected:
+            raise ValueError(
+                f"expected pixels of shape [*, {', '.join(map(str, expected))}], got {tuple(pixels.shape)}."
+            )
+        batch_shape = pixels.shape[:-3]
+        images = pixels.reshape(-1, *expected).float().div(255.0)
+        return self.head(self.convs(images)).reshape(*batch_shape, self.feature_dim)
+
+
+class DetachedTrunk(nn.Module):
+    """Runs ``trunk`` without gradient: the encoder's view of a trunk trained by the critic.
+
+    Registers ``trunk`` as a submodule (moving, saving or loading the wrapper does the same to the
+    trunk) and exposes its ``feature_dim``.
+
+    Examples:
+        >>> import torch
+        >>> trunk = SACAEConvTrunk()
+        >>> features = DetachedTrunk(trunk)(torch.zeros(2, 9, 84, 84))
+        >>> features.shape, features.requires_grad
+        (torch.Size([2, 50]), False)
+    """
+
+    def __init__(self, trunk: nn.Module) -> None:
+        super().__init__()
+        self.trunk = trunk
+        self.feature_dim: int = trunk.feature_dim
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return self.trunk(pixels)
+
+
+class _CriticGradientGate(torch.autograd.Function):
+    """Identity on ``features`` whose backward passes the gradient only if ``reference`` needs one.
+
+    ``reference`` is a parameter of the critic's head. Called with detached critic parameters,
+    the gate blocks the gradient into the trunk. ``needs_input_grad`` is read by autograd on the
+    real tensors, so the test also holds under ``vmap`` over twinned critics, where the
+    parameters seen by the module are batched wrappers without a ``requires_grad`` flag.
+    """
+
+    generate_vmap_rule = True
+
+    @staticmethod
+    def forward(features: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
+        return features.clone()
+
+    @staticmethod
+    def setup_context(ctx, inputs, output) -> None:
+        pass
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor | None, None]:
+        return (grad if ctx.needs_input_grad[1] else None), None
+
+
+class _PixelQNetwork(nn.Module):
+    """Q(s, a) = MLP(cat(trunk(pixels), a)) with an unregistered, shared trunk."""
+
+    def __init__(self, trunk: nn.Module, action_dim: int, hidden: Sequence[int]) -> None:
+        super().__init__()
+        # Kept out of the registered submodules on purpose: see the module docstring.
+        self.__dict__["trunk"] = trunk
+        self.net = mlp(trunk.feature_dim + action_dim, 1, hidden)
+
+    def forward(self, pixels: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        features = _CriticGradientGate.apply(self.trunk(pixels), self.net[0].weight)
+        return self.net(torch.cat([features, action], dim=-1))
+
+
+def make_pixel_critic(
+    trunk: nn.Module,
+    action_dim: int,
+    hidden: Sequence[int] = (1024, 1024),
+    *,
+    observation_key: NestedKey = "pixels",
+    action_key: NestedKey = "action",
+) -> ValueOperator:
+    """Q(s, a) on pixels: ``trunk -> cat(action) -> MLP``, writing ``state_action_value``.
+
+    ``trunk`` (any module with a ``feature_dim`` attribute, e.g. :class:`SACAEConvTrunk`) is
+    shared, not owned: it is not among the critic's parameters, so a loss's twin critics and
+    target critics all read the one live trunk, and its gradient flows only when the critic's
+    parameters are differentiated. Register and optimise it elsewhere (:class:`DetachedTrunk`
+    in the encoder, :func:`pixel_parameter_groups`).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> critic = make_pixel_critic(SACAEConvTrunk(), action_dim=2, hidden=(32, 32))
+        >>> td = TensorDict({"pixels": torch.zeros(5, 9, 84, 84, dtype=torch.uint8),
+        ...                  "action": torch.zeros(5, 2)}, [5])
+        >>> critic(td)["state_action_value"].shape
+        torch.Size([5, 1])
+        >>> len(list(critic.parameters()))  # the head only: 3 Linear layers
+        6
+    """
+    check_positive_int("action_dim", action_dim)
+    return ValueOperator(
+        _PixelQNetwork(trunk, action_dim, hidden), in_keys=[observation_key, action_key]
+    )
+
+
+def make_pixel_mtc_networks(
+    action_spec: TensorSpec,
+    frame_stack: int = 3,
+    latent_dim: int = 50,
+    *,
+    feature_dim: int = 50,
+    image_size: int = 84,
+    num_conv_layers: int = 4,
+    num_filters: int = 32,
+    encoder_hidden: Sequence[int] = (256, 256),
+    actor_hidden: Sequence[int] = (1024, 1024),
+    critic_hidden: Sequence[int] = (1024, 1024),
+    predictor_lstm_hidden: int = 256,
+    predictor_mlp_hidden: Sequence[int] = (256, 256),
+    dynamics_predictor: bool = True,
+    action_predictor: bool = True,
+    observation_key: NestedKey = "pixels",
+) -> MTCNetworks:
+    """MTC's networks on stacked RGB frames (paper, appendix "Image-based DMC Tasks").
+
+    One :class:`SACAEConvTrunk` over ``3 * frame_stack`` channels is shared: the critic
+    (:func:`make_pixel_critic`) trains it, the encoder reads it through :class:`DetachedTrunk`
+    before its own MLP. The result plugs into ``MTCLoss`` unchanged; build the optimizers from
+    :func:`pixel_parameter_groups`. The trunk is ``networks.encoder.trunk.trunk``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> nets = make_pixel_mtc_networks(Bounded(-1.0, 1.0, shape=(2,)), actor_hidden=(32,),
+        ...                                critic_hidden=(32,))
+        >>> td = nets.actor(TensorDict({"pixels": torch.zeros(3, 9, 84, 84, dtype=torch.uint8)}, [3]))
+        >>> td["action"].shape, td["z"].shape
+        (torch.Size([3, 2]), torch.Size([3, 50]))
+    """
+    check_positive_int("frame_stack", frame_stack)
+    trunk = SACAEConvTrunk(3 * frame_stack, feature_dim, num_conv_layers, num_filters, image_size)
+    return make_mtc_networks(
+        None,
+        action_spec,
+        latent_dim=latent_dim,
+        encoder_hidden=encoder_hidden,
+        actor_hidden=actor_hidden,
+        predictor_lstm_hidden=predictor_lstm_hidden,
+        predictor_mlp_hidden=predictor_mlp_hidden,
+        dynamics_predictor=dynamics_predictor,
+        action_predictor=action_predictor,
+        encoder_trunk=DetachedTrunk(trunk),
+        encoder_in_features=feature_dim,
+        observation_key=observation_key,
+        critic=make_pixel_critic(trunk, action_spec.shape[-1], critic_hidden, observation_key=observation_key),
+    )
+
+
+def pixel_parameter_groups(
+    groups: dict[str, list[nn.Parameter]], trunk: nn.Module, critic_key: str = "loss_qvalue"
+) -> dict[str, list[nn.Parameter]]:
+    """Optimizer groups with the shared trunk's parameters moved to the critic's group.
+
+    ``MTCLoss.parameter_groups()`` (and ``loss_parameter_groups``) list the encoder's
+    parameters, the trunk inside its :class:`DetachedTrunk` included, under ``loss_actor``;
+    but the trunk's gradient comes from ``loss_qvalue`` only, so the critic's optimizer must
+    step it.
+
+    Examples:
+        >>> from torchrl.data import Bounded
+        >>> from torchrl_mtc.objectives import MTCLoss
+        >>> nets = make_pixel_mtc_networks(Bounded(-1.0, 1.0, shape=(2,)), actor_hidden=(32,),
+        ...                                critic_hidden=(32,))
+        >>> loss = MTCLoss(nets.encoder, nets.policy, nets.qvalue, nets.dynamics_predictor,
+        ...                nets.action_predictor, history_length=3)
+        >>> trunk = nets.encoder.trunk.trunk
+        >>> groups = pixel_parameter_groups(loss.parameter_groups(), trunk)
+        >>> len(groups["loss_qvalue"]), len(groups["loss_actor"])  # head 4 + trunk 12, MLP 6 + policy 4
+        (16, 10)
+    """
+    shared = list(trunk.parameters())
+    shared_ids = {id(p) for p in shared}
+    moved = {key: [p for p in params if id(p) not in shared_ids] for key, params in groups.items()}
+    moved[critic_key] = moved[critic_key] + shared
+    return moved
+
+
+def shift_images(images: torch.Tensor, shifts: torch.Tensor) -> torch.Tensor:
+    """Translates images by integer offsets with replicate padding.
+
+    ``out[..., c, i, j] = images[..., c, clamp(i + dy), clamp(j + dx)]`` where ``(dy, dx) =
+    shifts[...]`` and the clamp to the image replicates its border: the same as padding with
+    ``mode="replicate"`` and cropping at offset ``(pad + dy, pad + dx)``. Any dtype (uint8
+    stays uint8); one gather, no loop over images.
+
+    Args:
+        images: ``[*batch, C, H, W]``.
+        shifts: integer ``[*b, 2]`` offsets (dy, dx), ``b`` broadcastable to ``batch``.
+
+    Examples:
+        >>> import torch
+        >>> image = torch.arange(16).reshape(1, 1, 4, 4)
+        >>> shift_images(image, torch.tensor([[1, 0]]))[0, 0]
+        tensor([[ 4,  5,  6,  7],
+                [ 8,  9, 10, 11],
+                [12, 13, 14, 15],
+                [12, 13, 14, 15]])
+    """
+    *batch_shape, channels, height, width = images.shape
+    shifts = shifts.to(device=images.device, dtype=torch.long).expand(*batch_shape, 2)
+    rows = (torch.arange(height, device=images.device) + shifts[..., :1]).clamp_(0, height - 1)
+    cols = (torch.arange(width, device=images.device) + shifts[..., 1:]).clamp_(0, width - 1)
+    index = (rows.unsqueeze(-1) * width + cols.unsqueeze(-2)).flatten(-2).unsqueeze(-2)
+    flat = images.flatten(-2)
+    return flat.gather(-1, index.expand(flat.shape)).view(images.shape)
+
+
+def _random_shifts(
+    shape: Sequence[int], pad: int, device: torch.device, generator: torch.Generator | None
+) -> torch.Tensor:
+    return torch.randint(-pad, pad + 1, (*shape, 2), device=device, generator=generator)
+
+
+class RandomShift(nn.Module):
+    """Random shift augmentation (DrQ, CURL): each image moves by up to ``pad`` pixels.
+
+    Equivalent to padding every image with ``pad`` replicated border pixels and cropping it back
+    at a uniform random offset; the offsets of different images are independent.
+
+    Args:
+        pad: the largest shift, in pixels (the paper: 4).
+        generator: optional ``torch.Generator`` for reproducible shifts.
+
+    Examples:
+        >>> import torch
+        >>> images = torch.randint(0, 256, (8, 9, 84, 84), dtype=torch.uint8)
+        >>> out = RandomShift(4)(images)
+        >>> out.shape, out.dtype
+        (torch.Size([8, 9, 84, 84]), torch.uint8)
+    """
+
+    def __init__(self, pad: int = 4, generator: torch.Generator | None = None) -> None:
+        super().__init__()
+        check_positive_int("pad", pad)
+        self.pad = pad
+        self.generator = generator
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        shifts = _random_shifts(images.shape[:-3], self.pad, images.device, self.generator)
+        return shift_images(images, shifts)
+
+
+class RandomShiftTransform(Transform):
+    """Replay-buffer transform: random shifts of sampled ``[B, H]`` pixel slices.
+
+    One shift is drawn per slice (first batch dim) and applied to all its H steps and to every
+    key in ``in_keys`` (default ``"pixels"`` and ``("next", "pixels")``). Sharing the shift
+    along the slice keeps the history consistent: ``("next", "pixels")[k]`` still equals
+    ``pixels[k + 1]``, and MTC's LSTM predictors see one coherent trajectory (as if filmed by a
+    slightly displaced camera) rather than latents that jump with a fresh translation at every
+    step, which they could not predict. Slices differ from each other, which is what the
+    augmentation needs.
+
+    Args:
+        pad: the largest shift, in pixels.
+        in_keys: the image entries to shift, ``[*batch, C, H, W]``.
+        generator: optional ``torch.Generator`` for reproducible shifts.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(10), transform=RandomShiftTransform(4),
+        ...                             batch_size=2)
+        >>> pixels = torch.randint(0, 256, (10, 9, 84, 84), dtype=torch.uint8)
+        >>> _ = rb.extend(TensorDict({"pixels": pixels, "next": {"pixels": pixels}}, [10]))
+        >>> rb.sample()["pixels"].shape
+        torch.Size([2, 9, 84, 84])
+    """
+
+    def __init__(
+        self,
+        pad: int = 4,
+        in_keys: Sequence[NestedKey] = ("pixels", ("next", "pixels")),
+        generator: torch.Generator | None = None,
+    ) -> None:
+        check_positive_int("pad", pad)
+        super().__init__(in_keys=list(in_keys), out_keys=list(in_keys))
+        self.pad = pad
+        self.generator = generator
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if tensordict.batch_dims < 1:
+            raise ValueError(
+                "RandomShiftTransform needs a batch dimension to draw one shift per slice."
+            )
+        slices = tensordict.batch_size[0]
+        device = tensordict.get(self.in_keys[0]).device
+        shifts = _random_shifts((slices,), self.pad, device, self.generator)
+        shifts = shifts.view(slices, *([1] * (tensordict.batch_dims - 1)), 2)
+        for key in self.in_keys:
+            tensordict.set(key, shift_images(tensordict.get(key), shifts))
+        return tensordict
