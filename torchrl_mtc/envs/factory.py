@@ -1,0 +1,195 @@
+"""Env constructors used by the recipes, and the perturbations built from plain values."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torchrl.envs import (
+    CatTensors,
+    Compose,
+    DMControlEnv,
+    DMControlWrapper,
+    DoubleToFloat,
+    EnvBase,
+    GymEnv,
+    PermuteTransform,
+    Transform,
+    TransformedEnv,
+)
+
+from torchrl_mtc.envs._validation import as_std
+from torchrl_mtc.envs.action_noise import ActionNoise
+from torchrl_mtc.envs.distractors import SpuriousDistractors
+from torchrl_mtc.envs.observation_noise import ObservationNoise
+from torchrl_mtc.envs.physics_scaling import DampingScaling, FrictionScaling, MassScaling, Scale
+
+
+def make_dmc_env(
+    domain: str,
+    task: str,
+    seed: int = 0,
+    from_pixels: bool = False,
+    *,
+    image_size: int = 84,
+    camera_id: int = 0,
+    frame_skip: int = 1,
+    device: torch.device | str = "cpu",
+) -> TransformedEnv:
+    """Builds a DeepMind Control Suite task with flat float32 observations.
+
+    States: the task's observation entries are concatenated, in dm_control's
+    order, into one float32 ``"observation"`` vector. Pixels: a uint8
+    ``"pixels"`` entry of shape ``[3, image_size, image_size]`` rendered from
+    ``camera_id`` (frame stacking and augmentation are left to the caller).
+    Rewards and actions are float32 either way.
+
+    Args:
+        domain: dm_control domain, e.g. ``"finger"``.
+        task: task of that domain, e.g. ``"spin"``.
+        seed: seed of the task's RNG (initial states).
+        from_pixels: observe rendered images instead of states.
+        image_size: height and width of rendered images.
+        camera_id: camera rendering the images.
+        frame_skip: action repeat.
+        device: device of the TorchRL env.
+
+    Raises:
+        ValueError: for an unknown ``(domain, task)`` (the message lists the valid ones).
+
+    Examples:
+        >>> env = make_dmc_env("finger", "spin", seed=0)
+        >>> env.observation_spec["observation"].shape, env.observation_spec["observation"].dtype
+        (torch.Size([9]), torch.float32)
+    """
+    from dm_control import suite
+
+    if (domain, task) not in suite.ALL_TASKS:
+        valid = [f"{name[0]}/{name[1]}" for name in suite.ALL_TASKS]
+        raise ValueError(f"Unknown dm_control task {domain}/{task}; valid tasks: {valid}.")
+    if from_pixels:
+        # DMControlEnv forwards render_kwargs to the task constructor, so wrap the task instead.
+        env = DMControlWrapper(
+            suite.load(domain, task),
+            from_pixels=True,
+            pixels_only=True,
+            render_kwargs={"height": image_size, "width": image_size},
+            camera_id=camera_id,
+            frame_skip=frame_skip,
+            device=device,
+        )
+        flatten: Transform = PermuteTransform((-1, -3, -2), in_keys=["pixels"])
+    else:
+        env = DMControlEnv(domain, task, frame_skip=frame_skip, device=device)
+        flatten = CatTensors(
+            list(env.observation_spec.keys()),
+            out_key="observation",
+            sort=False,
+            unsqueeze_if_oor=True,
+        )
+    env.set_seed(seed)
+    return TransformedEnv(env, Compose(flatten, DoubleToFloat()))
+
+
+def make_gym_env(
+    env_id: str,
+    seed: int = 0,
+    *,
+    frame_skip: int = 1,
+    device: torch.device | str = "cpu",
+) -> TransformedEnv:
+    """Builds a gymnasium env (e.g. ``"HalfCheetah-v5"``) with float32 observations and actions.
+
+    Args:
+        env_id: a registered gymnasium id.
+        seed: seed of the env's RNG (initial states).
+        frame_skip: action repeat.
+        device: device of the TorchRL env.
+
+    Raises:
+        ValueError: for an unregistered id (the message lists the registered ones).
+
+    Examples:
+        >>> env = make_gym_env("HalfCheetah-v5", seed=0)
+        >>> env.observation_spec["observation"].dtype
+        torch.float32
+    """
+    import gymnasium as gym
+
+    if env_id not in gym.registry:
+        raise ValueError(
+            f"Unknown gymnasium id {env_id!r}; registered ids: {sorted(gym.registry)}. "
+            "Meta-World tasks: use make_metaworld_env."
+        )
+    env = GymEnv(env_id, frame_skip=frame_skip, device=device)
+    env.set_seed(seed)
+    return TransformedEnv(env, DoubleToFloat())
+
+
+def apply_perturbations(
+    env: EnvBase,
+    obs_noise_std: float | Sequence[float] = 0.0,
+    action_noise_std: float | Sequence[float] = 0.0,
+    mass_scale: Scale | None = None,
+    distractor_dim: int = 0,
+    *,
+    friction_scale: Scale | None = None,
+    damping_scale: Scale | None = None,
+    observation_keys: Sequence[str] | None = None,
+    executed_action_key: str | None = None,
+) -> TransformedEnv:
+    """Appends the perturbation transforms that the given plain values ask for.
+
+    A perturbation is added only when it does something: a std above 0 (or an
+    ``executed_action_key`` to record), a scale that is not ``None``, a
+    distractor dimension above 0. The order is
+    physics (mass, friction, damping), observation noise, distractors (so the
+    noise falls on the true observation only), action noise. Every value may
+    come straight from a Hydra config (lists for ranges, dicts for per-element
+    scales).
+
+    Args:
+        env: the env to perturb; a :class:`~torchrl.envs.TransformedEnv` gets
+            the transforms appended in place, any other env is wrapped.
+        obs_noise_std: :class:`ObservationNoise` std.
+        action_noise_std: :class:`ActionNoise` std (clipped to the action bounds).
+        mass_scale: :class:`MassScaling` scale: a factor, ``[low, high]`` or
+            ``{body: factor}``.
+        distractor_dim: number of :class:`SpuriousDistractors` dimensions,
+            appended to ``"observation"``.
+        friction_scale: :class:`FrictionScaling` scale.
+        damping_scale: :class:`DampingScaling` scale.
+        observation_keys: entries the observation noise falls on; defaults to
+            every floating-point observation entry.
+        executed_action_key: where :class:`ActionNoise` records the executed action.
+
+    Returns:
+        The perturbed env. Seed it with ``env.set_seed`` to fix the perturbations.
+
+    Examples:
+        >>> env = apply_perturbations(
+        ...     make_dmc_env("finger", "spin"), obs_noise_std=0.1, mass_scale=[0.5, 1.5]
+        ... )
+        >>> [type(t).__name__ for t in env.transform][2:]
+        ['MassScaling', 'ObservationNoise']
+    """
+    transforms: list[Transform] = []
+    if mass_scale is not None:
+        transforms.append(MassScaling(mass_scale))
+    if friction_scale is not None:
+        transforms.append(FrictionScaling(friction_scale))
+    if damping_scale is not None:
+        transforms.append(DampingScaling(damping_scale))
+    if as_std(obs_noise_std, "obs_noise_std").any():
+        transforms.append(ObservationNoise(obs_noise_std, in_keys=observation_keys))
+    if distractor_dim:
+        transforms.append(SpuriousDistractors(distractor_dim))
+    if as_std(action_noise_std, "action_noise_std").any() or executed_action_key is not None:
+        transforms.append(
+            ActionNoise(action_noise_std, executed_action_key=executed_action_key)
+        )
+    if not isinstance(env, TransformedEnv):
+        env = TransformedEnv(env)
+    for transform in transforms:
+        env.append_transform(transform)
+    return env
