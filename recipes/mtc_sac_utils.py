@@ -252,31 +252,21 @@ def pixel_trunk_arguments(cfg: DictConfig) -> dict[str, int]:
 def make_networks(cfg: DictConfig, env: EnvBase, device: torch.device) -> MTCNetworks:
     net, algo = cfg.network, cfg.algo
     regularised = algo.preset != "sac"
+    sizes = {
+        "latent_dim": net.latent_dim,
+        "encoder_hidden": tuple(net.encoder_hidden),
+        "actor_hidden": tuple(net.actor_hidden),
+        "critic_hidden": tuple(net.critic_hidden),
+        "predictor_lstm_hidden": net.predictor_lstm_hidden,
+        "predictor_mlp_hidden": tuple(net.predictor_mlp_hidden),
+        "dynamics_predictor": regularised,
+        "action_predictor": regularised and algo.bound_weight > 0,
+    }
     if uses_pixels(cfg):
-        return make_pixel_mtc_networks(
-            env.action_spec,
-            latent_dim=net.latent_dim,
-            encoder_hidden=tuple(net.encoder_hidden),
-            actor_hidden=tuple(net.actor_hidden),
-            critic_hidden=tuple(net.critic_hidden),
-            predictor_lstm_hidden=net.predictor_lstm_hidden,
-            predictor_mlp_hidden=tuple(net.predictor_mlp_hidden),
-            dynamics_predictor=regularised,
-            action_predictor=regularised and algo.bound_weight > 0,
-            **pixel_trunk_arguments(cfg),
-        ).to(device)
-    return make_mtc_networks(
-        observation_dim(env),
-        env.action_spec,
-        latent_dim=net.latent_dim,
-        encoder_hidden=tuple(net.encoder_hidden),
-        actor_hidden=tuple(net.actor_hidden),
-        critic_hidden=tuple(net.critic_hidden),
-        predictor_lstm_hidden=net.predictor_lstm_hidden,
-        predictor_mlp_hidden=tuple(net.predictor_mlp_hidden),
-        dynamics_predictor=regularised,
-        action_predictor=regularised and algo.bound_weight > 0,
-    ).to(device)
+        networks = make_pixel_mtc_networks(env.action_spec, **sizes, **pixel_trunk_arguments(cfg))
+    else:
+        networks = make_mtc_networks(observation_dim(env), env.action_spec, **sizes)
+    return networks.to(device)
 
 
 def make_loss_module(cfg: DictConfig, networks: MTCNetworks, env: EnvBase) -> LossModule:
