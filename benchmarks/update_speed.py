@@ -71,15 +71,18 @@ def _updater(loss, keys: tuple[str, ...]) -> Callable[[TensorDict], None]:
     return update
 
 
-def _time(step: Callable[[], None], iterations: int, warmup: int = 3) -> float:
+def _time_interleaved(steps: dict[str, Callable[[], None]], iterations: int, warmup: int = 3) -> dict[str, float]:
+    """Median seconds per call of each step, the steps taking turns so that load hits all alike."""
     for _ in range(warmup):
-        step()
-    durations = []
+        for step in steps.values():
+            step()
+    durations: dict[str, list[float]] = {name: [] for name in steps}
     for _ in range(iterations):
-        start = time.perf_counter()
-        step()
-        durations.append(time.perf_counter() - start)
-    return statistics.median(durations)
+        for name, step in steps.items():
+            start = time.perf_counter()
+            step()
+            durations[name].append(time.perf_counter() - start)
+    return {name: statistics.median(values) for name, values in durations.items()}
 
 
 def benchmark(hidden: int, batch: int, steps: int, iterations: int) -> dict[str, float]:
@@ -107,11 +110,9 @@ def benchmark(hidden: int, batch: int, steps: int, iterations: int) -> dict[str,
             total = total + gaussian_log_prob(target, loc, scale).sum()
         total.backward()
 
-    return {
-        "mtc": _time(lambda: mtc_update(data), iterations),
-        "sac": _time(lambda: sac_update(transitions), iterations),
-        "extras": _time(extras, iterations),
-    }
+    return _time_interleaved(
+        {"mtc": lambda: mtc_update(data), "sac": lambda: sac_update(transitions), "extras": extras}, iterations
+    )
 
 
 def main() -> None:
