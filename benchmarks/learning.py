@@ -7,6 +7,7 @@ policy.pt) under ``--out``.
 
     python benchmarks/learning.py                    # 100k frames
     python benchmarks/learning.py --frames 50000 --seeds 0 1
+    python benchmarks/learning.py --frames 50000 --overrides env.batch_size=128
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--algos", nargs="+", default=["sac", "mtc"])
     parser.add_argument("--out", type=Path, default=Path("runs/benchmarks/learning"))
-    parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for every run")
+    parser.add_argument("--overrides", nargs="*", default=[], help="extra Hydra overrides for every run")
     args = parser.parse_args()
 
     results: dict[str, list[tuple[float, float]]] = {algo: [] for algo in args.algos}

@@ -17,6 +17,8 @@ seed: 0
 device: auto
 # torch.compile the loss forward
 compile: false
+# torch intra-op threads (null: torch's default); 1 is faster when other jobs share the cores
+threads: null
 # a run folder to continue from its last checkpoint
 resume: null
 run_name: ${env.name}_${algo.name}_seed${seed}

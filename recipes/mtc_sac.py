@@ -51,6 +51,8 @@ from torchrl_mtc.training import (
 def main(cfg: DictConfig) -> None:
     cfg, run_dir = prepare_run(cfg)
     device = resolve_device(cfg.device)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
     seed_everything(cfg.seed)
 
     train_env = make_task_env(cfg, cfg.seed, train=True)

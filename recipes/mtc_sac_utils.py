@@ -43,7 +43,7 @@ CHECKPOINT_FORMAT = "torchrl-mtc-checkpoint"
 CONFIG_FILE = "config.yaml"
 OVERRIDES_FILE = "overrides.yaml"
 # Keys that may differ between a run and its resumption.
-RESUMABLE_DIFFERENCES = ("resume", "device", "compile", "logger", "collector.total_frames")
+RESUMABLE_DIFFERENCES = ("resume", "device", "compile", "threads", "logger", "collector.total_frames")
 LOGGED_DIAGNOSTICS = (
     "alpha",
     "beta",
@@ -175,8 +175,10 @@ def prepare_run(cfg: DictConfig) -> tuple[DictConfig, Path]:
         if not saved_path.exists():
             raise ValueError(f"resume={cfg.resume!r} is not a training run folder: {saved_path} does not exist.")
         saved = OmegaConf.load(saved_path)
-        if all(o.startswith(("resume=", "device=", "compile=", "collector.total_frames=")) for o in overrides):
-            merged = OmegaConf.merge(saved, {"resume": cfg.resume, "device": cfg.device, "compile": cfg.compile})
+        if all(o.startswith(("resume=", "device=", "compile=", "threads=", "collector.total_frames=")) for o in overrides):
+            merged = OmegaConf.merge(
+                saved, {"resume": cfg.resume, "device": cfg.device, "compile": cfg.compile, "threads": cfg.threads}
+            )
             if any(o.startswith("collector.total_frames=") for o in overrides):
                 merged.collector.total_frames = cfg.collector.total_frames
             cfg = merged

@@ -181,4 +181,5 @@ def test_pixel_task_trains_end_to_end(tmp_path):
     actor, payload = load_policy(tmp_path / "policy.pt")
     assert payload["observation_shape"] == [9, 84, 84] and payload["pixel_trunk"]["frame_stack"] == 3
     pixels = torch.randint(0, 256, (2, 9, 84, 84), dtype=torch.uint8)
-    assert actor(TensorDict({"pixels": pixels}, [2]))["action"].shape == (2, 1)
+    action_dim = payload["action_low"].numel()
+    assert actor(TensorDict({"pixels": pixels}, [2]))["action"].shape == (2, action_dim) == (2, 2)
