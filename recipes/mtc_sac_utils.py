@@ -39,6 +39,13 @@ from torchrl_mtc.training import (
     set_rng_state,
 )
 
+# Launchers such as submitit run each job in a fresh interpreter that unpickles it and imports
+# the recipes' helper modules; it inherits this environment, so their folder goes on its path.
+os.environ["PYTHONPATH"] = os.pathsep.join(
+    path for path in (str(Path(__file__).resolve().parent), os.environ.get("PYTHONPATH")) if path
+)
+
+
 CHECKPOINT_FORMAT = "torchrl-mtc-checkpoint"
 CONFIG_FILE = "config.yaml"
 OVERRIDES_FILE = "overrides.yaml"

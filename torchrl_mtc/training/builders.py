@@ -44,7 +44,10 @@ def make_env(
     action_repeat: int | None = None,
     device: torch.device | str = "cpu",
 ) -> TransformedEnv:
-    """One env of a family with a flat float32 ``"observation"``, episode returns and steps.
+    """One env of a family, with episode returns (``RewardSum``) and step counts.
+
+    State families observe a flat float32 ``"observation"``; ``"dmc_pixels"`` observes uint8
+    ``"pixels"``.
 
     Args:
         family: ``"dmc"`` (``domain`` and ``task``), ``"dmc_pixels"`` (the same, observed as

@@ -1,0 +1,41 @@
+# python recipes/evaluate.py run=<run folder or policy.pt> [sweep=all] [episodes=30] [key=value ...]
+defaults:
+  - override hydra/job_logging: stdout
+  - _self_
+
+# a training run folder (config.yaml and policy.pt, or checkpoints/) or a policy file
+run: ???
+# obs_noise | action_noise | mass | distractors | all
+sweep: all
+# levels of a single sweep; null: the paper's (Meta-World: action noise up to 2.0)
+levels: null
+# deterministic episodes per level (paper: 30)
+episodes: 30
+# episode length; null: the run's env.episode_length
+max_steps: null
+# envs stepped together; null: one per episode
+workers: null
+# step the envs in subprocesses (ParallelEnv) instead of one process (SerialEnv)
+parallel: false
+# seed of the evaluation envs (the same for every level)
+seed: 0
+# compressibility.csv, predictability.csv and trajectories.png
+metrics: true
+# trajectories and steps per trajectory measured (paper: 30 of 1000 steps)
+trajectories: 30
+trajectory_steps: 1000
+# action prediction horizons t (paper: 3, 5, 8, 10) and training epochs of each predictor
+horizons: [3, 5, 8, 10]
+predictor_epochs: 50
+# output folder; null: the run folder (or the policy file's folder)
+out: null
+
+hydra:
+  output_subdir: null
+  run:
+    dir: .
+  sweep:
+    dir: multirun/evaluate/${now:%Y%m%d-%H%M%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

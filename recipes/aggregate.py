@@ -1,0 +1,394 @@
+"""Tables and figures of a sweep of training runs (paper Table 1, Figures 2 and 3, rliable).
+
+    python recipes/aggregate.py multirun/<time>            # writes multirun/<time>/aggregate/
+    python recipes/aggregate.py multirun/<time> --out results --reps 2000
+
+Every folder under the sweep holding ``config.yaml`` and ``metrics.csv`` is a run; its
+``robustness.csv``, ``compressibility.csv`` and ``predictability.csv`` (``evaluate.py``)
+are used when present. Runs are grouped by task and method (``algo.name``); runs trained
+with distractors count as their own task. Scores are compared over the seeds every method
+has on every task.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from collections import defaultdict
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from omegaconf import OmegaConf
+
+from torchrl_mtc.evaluation import PAPER_SWEEPS
+from torchrl_mtc.metrics import (
+    interquartile_mean,
+    mean_confidence_interval,
+    normalise_by_best_mean,
+    normalise_by_largest,
+    performance_profiles,
+    plot_interval_estimates,
+    plot_normalised_sizes,
+    plot_performance_profiles,
+    plot_robustness_curves,
+    results_table_markdown,
+)
+
+# (task, method) -> seed -> samples of that run
+Cells = Mapping[tuple[str, str], Mapping[int, Sequence[float]]]
+
+
+@dataclass
+class Run:
+    """One training run of the sweep, with its final evaluation."""
+
+    folder: Path
+    task: str
+    method: str
+    seed: int
+    final_return: float
+    final_success: float | None
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as file:
+        return list(csv.DictReader(file))
+
+
+def _write_csv(path: Path, rows: Sequence[Mapping], columns: Sequence[str]) -> None:
+    with path.open("w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(columns))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def find_runs(root: Path) -> list[Run]:
+    """The runs under ``root``: folders with ``config.yaml`` and an evaluated ``metrics.csv``."""
+    runs = []
+    for config_path in sorted(root.rglob("config.yaml")):
+        folder = config_path.parent
+        if not (folder / "metrics.csv").exists():
+            continue
+        config = OmegaConf.load(config_path)
+        evaluated = [row for row in _read_csv(folder / "metrics.csv") if row.get("eval_return")]
+        if not evaluated:
+            print(f"skipping {folder}: metrics.csv has no evaluation yet", file=sys.stderr)
+            continue
+        distractors = OmegaConf.select(config, "perturbation.distractor_dim", default=0) or 0
+        task = config.env.name + (f" ({distractors} distractors)" if distractors else "")
+        success = evaluated[-1].get("eval_success")
+        runs.append(
+            Run(
+                folder,
+                task,
+                config.algo.name,
+                int(config.seed),
+                float(evaluated[-1]["eval_return"]),
+                float(success) if success else None,
+            )
+        )
+    return runs
+
+
+def score_grid(cells: Cells) -> tuple[list[str], dict[str, np.ndarray], list[int]]:
+    """``(tasks, {method: [seeds, tasks]}, seeds)`` of the per-run means of ``cells``.
+
+    Only tasks that every method has, and seeds that every remaining cell has, are kept.
+    """
+    methods = sorted({method for _, method in cells})
+    tasks = sorted({task for task, _ in cells})
+    complete = [task for task in tasks if all((task, method) in cells for method in methods)]
+    for task in set(tasks) - set(complete):
+        print(f"leaving out {task}: not every method in {methods} has runs on it", file=sys.stderr)
+    seed_sets = [set(cells[task, method]) for task in complete for method in methods]
+    seeds = sorted(set.intersection(*seed_sets)) if seed_sets else []
+    arrays = {
+        method: np.array(
+            [[np.mean(cells[task, method][seed]) for task in complete] for seed in seeds]
+        )
+        for method in methods
+    }
+    return complete, arrays, seeds
+
+
+def write_results_table(
+    runs: Sequence[Run], out: Path, confidence: float
+) -> tuple[list[str], dict[str, np.ndarray]]:
+    """``final_returns.csv`` (one row per run) and ``results_table.md`` / ``.csv`` (Table 1)."""
+    _write_csv(
+        out / "final_returns.csv",
+        [
+            {
+                "task": r.task,
+                "method": r.method,
+                "seed": r.seed,
+                "final_return": r.final_return,
+                "final_success": "" if r.final_success is None else r.final_success,
+                "run": str(r.folder),
+            }
+            for r in runs
+        ],
+        ("task", "method", "seed", "final_return", "final_success", "run"),
+    )
+    cells: dict[tuple[str, str], dict[int, list[float]]] = defaultdict(dict)
+    for r in runs:
+        cells[r.task, r.method][r.seed] = [r.final_return]
+    tasks, scores, seeds = score_grid(cells)
+    if len(seeds) < 2:
+        print(
+            f"no results table: confidence intervals need 2 seeds shared by all runs, got {seeds}",
+            file=sys.stderr,
+        )
+        return tasks, {}
+    (out / "results_table.md").write_text(
+        results_table_markdown(scores, tasks, confidence=confidence)
+    )
+    rows = []
+    for method, array in scores.items():
+        mean, half_width = mean_confidence_interval(array, confidence=confidence)
+        rows += [
+            {
+                "task": task,
+                "method": method,
+                "mean": mean[j],
+                "ci": half_width[j],
+                "seeds": len(seeds),
+            }
+            for j, task in enumerate(tasks)
+        ]
+    _write_csv(out / "results_table.csv", rows, ("task", "method", "mean", "ci", "seeds"))
+    return tasks, scores
+
+
+def write_rliable(
+    scores: Mapping[str, np.ndarray], tasks: Sequence[str], out: Path, reps: int
+) -> None:
+    """IQM of the normalised final returns with stratified-bootstrap CIs, and performance profiles."""
+    best = np.max([array.mean(axis=0) for array in scores.values()], axis=0)
+    keep = best > 0
+    if not keep.any():
+        print("no IQM: no task has a positive best mean return to normalise by", file=sys.stderr)
+        return
+    for task in np.asarray(tasks)[~keep]:
+        print(f"IQM leaves out {task}: its best mean return is not positive", file=sys.stderr)
+    normalised = normalise_by_best_mean(
+        {method: array[:, keep] for method, array in scores.items()}
+    )
+    estimates = interquartile_mean(normalised, reps=reps)
+    _write_csv(
+        out / "iqm.csv",
+        [
+            {"method": m, "iqm": e.point, "lower": e.lower, "upper": e.upper}
+            for m, e in estimates.items()
+        ],
+        ("method", "iqm", "lower", "upper"),
+    )
+    plot_interval_estimates(estimates, out / "iqm.png")
+    top = max(float(array.max()) for array in normalised.values())
+    taus = np.linspace(0.0, max(top, 1.0) * 1.05, 81)
+    plot_performance_profiles(
+        performance_profiles(normalised, taus, reps=min(reps, 2_000)),
+        out / "performance_profiles.png",
+    )
+
+
+def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> None:
+    """Per perturbation, returns normalised per task by the best method's unperturbed mean and
+    averaged over tasks (Figure 2): ``robustness_<perturbation>.png`` and ``robustness.csv``."""
+    returns: dict[str, dict[float, dict[tuple[str, str], dict[int, list[float]]]]] = defaultdict(
+        lambda: defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+    )
+    folders = {r.folder for r in runs}
+    for folder in sorted(folders):
+        if (folder / "robustness.csv").exists():
+            for row in _read_csv(folder / "robustness.csv"):
+                cell = returns[row["perturbation"]][float(row["level"])][row["task"], row["method"]]
+                cell[int(row["seed"])].append(float(row["return"]))
+    summary = []
+    for perturbation, by_level in sorted(returns.items()):
+        levels = sorted(by_level)
+        grids = {level: score_grid(by_level[level]) for level in levels}
+        tasks = sorted(set.intersection(*(set(grid[0]) for grid in grids.values())))
+        seeds = sorted(set.intersection(*(set(grid[2]) for grid in grids.values())))
+        if len(seeds) < 2 or not tasks:
+            print(
+                f"no {perturbation} curves: they need 2 seeds on a common task, got {seeds}",
+                file=sys.stderr,
+            )
+            continue
+        methods = sorted(set.intersection(*(set(grid[1]) for grid in grids.values())))
+        curves = {}
+        for level in levels:
+            grid_tasks, arrays, grid_seeds = grids[level]
+            rows = [grid_seeds.index(seed) for seed in seeds]
+            columns = [grid_tasks.index(task) for task in tasks]
+            curves[level] = {method: arrays[method][np.ix_(rows, columns)] for method in methods}
+        sweep = PAPER_SWEEPS.get(perturbation)
+        reference = sweep.reference if sweep is not None and sweep.reference in curves else None
+        references = [reference] if reference is not None else levels
+        best = np.max(
+            [curves[level][method].mean(axis=0) for level in references for method in methods],
+            axis=0,
+        )
+        if np.any(best <= 0):
+            print(
+                f"no {perturbation} curves: a task's best mean return is not positive",
+                file=sys.stderr,
+            )
+            continue
+        scores = {
+            method: np.stack(
+                [(curves[level][method] / best).mean(axis=1) for level in levels], axis=1
+            )
+            for method in methods
+        }
+        plot_robustness_curves(
+            levels,
+            scores,
+            out / f"robustness_{perturbation}.png",
+            confidence=confidence,
+            xlabel=sweep.label if sweep is not None else perturbation,
+            title=f"{len(tasks)} tasks, {len(seeds)} seeds",
+        )
+        for method, array in scores.items():
+            mean, half_width = mean_confidence_interval(array, confidence=confidence)
+            summary += [
+                {
+                    "perturbation": perturbation,
+                    "level": level,
+                    "method": method,
+                    "mean": mean[i],
+                    "ci": half_width[i],
+                    "tasks": len(tasks),
+                    "seeds": len(seeds),
+                }
+                for i, level in enumerate(levels)
+            ]
+    if summary:
+        _write_csv(
+            out / "robustness.csv",
+            summary,
+            ("perturbation", "level", "method", "mean", "ci", "tasks", "seeds"),
+        )
+
+
+def write_compressibility(runs: Sequence[Run], out: Path, confidence: float) -> None:
+    """Compressed trajectory sizes normalised per task by the largest one (Figure 3):
+    ``compressibility.png``/``.csv``; and the action predictability NLLs, ``predictability.csv``."""
+    sizes: dict[tuple[str, str], dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
+    nll: dict[tuple[str, str, int], list[float]] = defaultdict(list)
+    for folder in sorted({r.folder for r in runs}):
+        if (folder / "compressibility.csv").exists():
+            for row in _read_csv(folder / "compressibility.csv"):
+                sizes[row["task"], row["method"]][int(row["seed"])].append(
+                    float(row["compressed_bytes"])
+                )
+        if (folder / "predictability.csv").exists():
+            for row in _read_csv(folder / "predictability.csv"):
+                nll[row["task"], row["method"], int(row["horizon"])].append(float(row["nll"]))
+    if sizes:
+        tasks, _, seeds = score_grid(sizes)
+        methods = sorted({method for _, method in sizes})
+        pooled = {
+            method: [
+                np.concatenate([sizes[task, method][seed] for seed in seeds]) for task in tasks
+            ]
+            for method in methods
+        }
+        count = min(len(values) for per_task in pooled.values() for values in per_task)
+        if count < 2 or not tasks:
+            print(
+                "no compressibility figure: it needs 2 trajectories per task and method",
+                file=sys.stderr,
+            )
+        else:
+            arrays = {
+                method: np.stack([values[:count] for values in per_task], axis=1)
+                for method, per_task in pooled.items()
+            }
+            normalised = normalise_by_largest(arrays)
+            plot_normalised_sizes(
+                normalised, tasks, out / "compressibility.png", confidence=confidence
+            )
+            rows = []
+            for method, array in normalised.items():
+                mean, half_width = mean_confidence_interval(array, confidence=confidence)
+                rows += [
+                    {
+                        "task": task,
+                        "method": method,
+                        "mean": mean[j],
+                        "ci": half_width[j],
+                        "trajectories": count,
+                    }
+                    for j, task in enumerate(tasks)
+                ]
+            _write_csv(
+                out / "compressibility.csv", rows, ("task", "method", "mean", "ci", "trajectories")
+            )
+    if nll:
+        _write_csv(
+            out / "predictability.csv",
+            [
+                {
+                    "task": task,
+                    "method": method,
+                    "horizon": horizon,
+                    "mean_nll": np.mean(values),
+                    "seeds": len(values),
+                }
+                for (task, method, horizon), values in sorted(nll.items())
+            ],
+            ("task", "method", "horizon", "mean_nll", "seeds"),
+        )
+
+
+def aggregate(
+    root: Path, out: Path | None = None, confidence: float = 0.9, reps: int = 50_000
+) -> Path:
+    """Writes every table and figure of the runs under ``root`` into ``out`` (``root/aggregate``).
+
+    Raises:
+        ValueError: when ``root`` holds no run.
+    """
+    runs = find_runs(root)
+    if not runs:
+        raise ValueError(
+            f"{root} holds no training run (a folder with config.yaml and metrics.csv)."
+        )
+    out = out or root / "aggregate"
+    out.mkdir(parents=True, exist_ok=True)
+    tasks, scores = write_results_table(runs, out, confidence)
+    if scores:
+        write_rliable(scores, tasks, out, reps)
+    write_robustness(runs, out, confidence)
+    write_compressibility(runs, out, confidence)
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "root", type=Path, help="a multirun folder (or any folder holding run folders)"
+    )
+    parser.add_argument(
+        "--out", type=Path, default=None, help="output folder (default: <root>/aggregate)"
+    )
+    parser.add_argument(
+        "--confidence", type=float, default=0.9, help="coverage of the paper's intervals"
+    )
+    parser.add_argument(
+        "--reps", type=int, default=50_000, help="bootstrap replicates of the IQM intervals"
+    )
+    args = parser.parse_args(argv)
+    out = aggregate(args.root, args.out, args.confidence, args.reps)
+    print(f"aggregate written to {out}")
+    for name in sorted(path.name for path in out.iterdir()):
+        print(f"  {name}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,120 @@
+"""Robustness, compressibility and predictability of a trained policy (paper section 5).
+
+    python recipes/evaluate.py run=runs/<run folder>                  # every sweep, 30 episodes
+    python recipes/evaluate.py run=runs/<run folder>/policy.pt sweep=mass levels=[0.5,1.0,1.5]
+    python recipes/evaluate.py run=runs/<run folder> sweep=obs_noise metrics=false out=/tmp/eval
+
+Writes robustness.csv and robustness.png, and unless ``metrics=false`` compressibility.csv,
+predictability.csv and trajectories.png, into the run folder (or ``out=``).
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import hydra
+from evaluate_utils import (
+    ROBUSTNESS_COLUMNS,
+    check_observation,
+    load_run,
+    make_env_fn,
+    plot_sweeps,
+    resolve_sweeps,
+    sweep_names,
+    write_csv,
+)
+from omegaconf import DictConfig
+from tqdm import tqdm
+
+from torchrl_mtc.evaluation import collect_trajectories, make_batched_env, robustness_sweep
+from torchrl_mtc.metrics import action_predictability, plot_trajectories, trajectory_compressibility
+
+
+@hydra.main(config_path="../configs", config_name="evaluate", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    sweep_names(cfg.sweep)
+    run = load_run(cfg.run)
+    sweeps = resolve_sweeps(cfg, run)
+    out = Path(cfg.out) if cfg.out is not None else run.folder
+    out.mkdir(parents=True, exist_ok=True)
+    max_steps = cfg.max_steps or run.env.episode_length
+    env_fn = make_env_fn(run, max_steps)
+    probe = env_fn(run.perturbation)
+    check_observation(run, probe)
+    probe.close()
+    labels = {"task": run.task, "method": run.method, "seed": run.seed}
+    trajectories = cfg.trajectories if cfg.metrics else 0
+    bar = tqdm(
+        total=cfg.episodes * sum(len(sweep.levels) for sweep in sweeps) + trajectories,
+        desc=f"{run.task} {run.method} seed {run.seed}",
+        unit="episode",
+    )
+
+    rows = []
+    for sweep in sweeps:
+        bar.set_postfix(sweep=sweep.name)
+        sweep_rows = robustness_sweep(
+            run.actor,
+            env_fn,
+            sweep,
+            episodes=cfg.episodes,
+            max_steps=max_steps,
+            workers=cfg.workers,
+            parallel=cfg.parallel,
+            seed=cfg.seed,
+            base_perturbation=run.perturbation,
+            observation_shape=run.payload["observation_shape"],
+            observation_key=run.payload["observation_key"],
+            on_episodes=bar.update,
+        )
+        rows.extend({**labels, **row} for row in sweep_rows)
+    columns = ROBUSTNESS_COLUMNS + (("success",) if "success" in rows[0] else ())
+    write_csv(out / "robustness.csv", rows, columns)
+    plot_sweeps(rows, sweeps, out / "robustness.png", f"{run.task} {run.method} seed {run.seed}")
+
+    if cfg.metrics:
+        bar.set_postfix(sweep="trajectories")
+        steps = min(cfg.trajectory_steps, max_steps)
+        env = make_batched_env(
+            functools.partial(env_fn, run.perturbation),
+            min(cfg.workers or trajectories, trajectories),
+            cfg.parallel,
+        )
+        env.set_seed(cfg.seed)
+        states, actions = collect_trajectories(
+            run.actor, env, trajectories, steps, observation_key=run.payload["observation_key"]
+        )
+        env.close()
+        bar.update(trajectories)
+        sizes = trajectory_compressibility(zip(states, actions, strict=True))
+        write_csv(
+            out / "compressibility.csv",
+            [
+                {**labels, "trajectory": i, "steps": states.shape[1], "compressed_bytes": int(size)}
+                for i, size in enumerate(sizes)
+            ],
+            ("task", "method", "seed", "trajectory", "steps", "compressed_bytes"),
+        )
+        nll = action_predictability(
+            actions, horizons=tuple(cfg.horizons), epochs=cfg.predictor_epochs, seed=cfg.seed
+        )
+        write_csv(
+            out / "predictability.csv",
+            [{**labels, "horizon": horizon, "nll": value} for horizon, value in nll.items()],
+            ("task", "method", "seed", "horizon", "nll"),
+        )
+        plot_trajectories(
+            {run.method: states[0]},
+            {run.method: actions[0]},
+            out / "trajectories.png",
+            state_dims=tuple(range(min(2, states.shape[2]))),
+            action_dims=tuple(range(min(2, actions.shape[2]))),
+            num_steps=min(steps, 250),
+        )
+    bar.close()
+    print(f"evaluation written to {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,245 @@
+"""Helpers of ``evaluate.py``: the run to evaluate, its envs, and the files written."""
+
+from __future__ import annotations
+
+import csv
+import functools
+import os
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torchrl.envs import EnvBase
+from torchrl.modules import ProbabilisticActor
+
+from torchrl_mtc.evaluation import PAPER_SWEEPS, PerturbationSweep, paper_sweep
+from torchrl_mtc.metrics import mean_confidence_interval
+from torchrl_mtc.training import CheckpointManager, load_policy, make_env
+
+# Launchers such as submitit run each job in a fresh interpreter that unpickles it and imports
+# the recipes' helper modules; it inherits this environment, so their folder goes on its path.
+os.environ["PYTHONPATH"] = os.pathsep.join(
+    path for path in (str(Path(__file__).resolve().parent), os.environ.get("PYTHONPATH")) if path
+)
+
+
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+ALL_SWEEPS = "all"
+ROBUSTNESS_COLUMNS = ("task", "method", "seed", "perturbation", "level", "episode", "return")
+
+
+@dataclass
+class EvaluatedRun:
+    """A trained policy with the env settings and labels of its run."""
+
+    actor: ProbabilisticActor
+    payload: dict[str, Any]
+    env: DictConfig
+    perturbation: dict[str, Any]
+    task: str
+    method: str
+    seed: int
+    folder: Path
+
+
+def sweep_names(sweep: str) -> list[str]:
+    """The sweeps that ``sweep=`` asks for (one name, or every paper sweep for ``all``)."""
+    if sweep == ALL_SWEEPS:
+        return list(PAPER_SWEEPS)
+    if sweep not in PAPER_SWEEPS:
+        raise ValueError(
+            f"sweep={sweep!r} is unknown; choose one of {[*PAPER_SWEEPS, ALL_SWEEPS]}."
+        )
+    return [sweep]
+
+
+def resolve_sweeps(cfg: DictConfig, run: EvaluatedRun) -> list[PerturbationSweep]:
+    """The sweeps to run, at the paper's levels for the run's env family unless ``levels=``.
+
+    A policy only takes observations of the size it was trained on, so the distractor sweep
+    defaults to the run's own number of distractor dimensions (train one run per number to
+    compare them).
+    """
+    names = sweep_names(cfg.sweep)
+    if cfg.levels is not None and len(names) > 1:
+        raise ValueError(
+            f"levels={list(cfg.levels)} needs a single sweep, got sweep={cfg.sweep!r}."
+        )
+    sweeps = []
+    for name in names:
+        sweep = paper_sweep(name, run.env.family)
+        if cfg.levels is not None:
+            sweep = sweep.with_levels(list(cfg.levels))
+        elif name == "distractors":
+            sweep = sweep.with_levels([run.perturbation.get("distractor_dim", 0)])
+        sweeps.append(sweep)
+    return sweeps
+
+
+def _env_config(family: str, name: str) -> DictConfig:
+    path = CONFIG_DIR / "env" / family / f"{name}.yaml"
+    if not path.exists():
+        raise ValueError(f"the policy's task {family}/{name} has no env config {path}.")
+    return OmegaConf.load(path)
+
+
+def _load_actor(
+    folder: Path, policy_file: Path | None, run_config: DictConfig | None
+) -> tuple[Any, dict]:
+    """The actor of ``policy_file``, or else of the run's latest training checkpoint."""
+    if policy_file is not None:
+        return load_policy(policy_file)
+    checkpoints = CheckpointManager(folder / "checkpoints")
+    if run_config is None or checkpoints.latest() is None:
+        raise ValueError(
+            f"run={str(folder)!r} holds no policy.pt and no checkpoints/checkpoint_*.pt; "
+            "pass a training run folder or a policy file."
+        )
+    from mtc_sac_utils import make_loss_module, make_networks, make_task_env
+
+    env = make_task_env(run_config, run_config.seed, train=True)
+    networks = make_networks(run_config, env, torch.device("cpu"))
+    make_loss_module(run_config, networks, env).load_state_dict(checkpoints.load_latest()["loss"])
+    key = networks.encoder.in_keys[0]
+    payload = {
+        "observation_key": key,
+        "observation_shape": list(env.observation_spec[key].shape),
+        "metadata": {
+            "task": run_config.env.name,
+            "algo": run_config.algo.name,
+            "seed": run_config.seed,
+        },
+    }
+    env.close()
+    return networks.actor, payload
+
+
+def load_run(run: str) -> EvaluatedRun:
+    """The policy of a run folder (``policy.pt``, else the latest checkpoint) or a policy file.
+
+    The env settings come from the run's ``config.yaml``; a policy file outside a run folder
+    uses the env config of the task named in its metadata.
+
+    Raises:
+        ValueError: when ``run`` is neither a policy file nor a folder with a policy or a
+            checkpoint.
+    """
+    path = Path(run)
+    if path.is_file():
+        folder, policy_file = path.parent, path
+    elif path.is_dir():
+        folder, policy_file = path, (path / "policy.pt" if (path / "policy.pt").exists() else None)
+    else:
+        raise ValueError(
+            f"run={run!r} does not exist; pass a training run folder or a policy file."
+        )
+    run_config = (
+        OmegaConf.load(folder / "config.yaml") if (folder / "config.yaml").exists() else None
+    )
+    actor, payload = _load_actor(folder, policy_file, run_config)
+    metadata = payload["metadata"]
+    if run_config is not None:
+        env_config = run_config.env
+        perturbation = OmegaConf.to_container(run_config.get("perturbation") or {}, resolve=True)
+    else:
+        env_config, perturbation = _env_config(metadata["family"], metadata["task"]), {}
+    return EvaluatedRun(
+        actor=actor,
+        payload=payload,
+        env=env_config,
+        # Evaluation envs are clean but for the distractors: the policy observes them.
+        perturbation={"distractor_dim": perturbation["distractor_dim"]}
+        if perturbation.get("distractor_dim")
+        else {},
+        task=str(metadata["task"]),
+        method=str(metadata["algo"]),
+        seed=int(metadata["seed"]),
+        folder=folder,
+    )
+
+
+def evaluation_env(
+    perturbation: Mapping[str, Any], *, env: Mapping[str, Any], max_steps: int
+) -> EnvBase:
+    """One evaluation env of the run's task with the given perturbations."""
+    return make_env(
+        env["family"],
+        env["task"],
+        domain=env.get("domain"),
+        episode_length=max_steps,
+        perturbation=dict(perturbation),
+    )
+
+
+def make_env_fn(run: EvaluatedRun, max_steps: int) -> Callable[[Mapping[str, Any]], EnvBase]:
+    """``perturbation -> env`` for :func:`~torchrl_mtc.evaluation.robustness_sweep` (picklable)."""
+    return functools.partial(
+        evaluation_env, env=OmegaConf.to_container(run.env, resolve=True), max_steps=max_steps
+    )
+
+
+def check_observation(run: EvaluatedRun, env: EnvBase) -> None:
+    """Raises a ``ValueError`` when the policy does not take the env's observation."""
+    key = run.payload["observation_key"]
+    expected = list(run.payload["observation_shape"])
+    if key not in env.observation_spec.keys(True):
+        raise ValueError(f"the policy reads {key!r}, which {run.task} does not observe.")
+    shape = list(env.observation_spec[key].shape)
+    if shape != expected:
+        raise ValueError(
+            f"the policy of {run.folder} takes {key!r} of shape {expected}, but {run.env.family} task "
+            f"{run.task} observes shape {shape}; evaluate it on the task it was trained on."
+        )
+
+
+def write_csv(path: Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> Path:
+    """Writes ``rows`` (dicts) with the given columns, in that order."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(columns))
+        writer.writeheader()
+        writer.writerows(rows)
+    return path
+
+
+def plot_sweeps(
+    rows: Sequence[Mapping[str, Any]], sweeps: Sequence[PerturbationSweep], path: Path, title: str
+) -> Path:
+    """One panel per sweep: mean return (and success rate) over episodes, with 90% intervals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    measures = ["return"] + (["success"] if "success" in rows[0] else [])
+    figure, axes = plt.subplots(
+        len(measures), len(sweeps), figsize=(3.6 * len(sweeps), 2.8 * len(measures)), squeeze=False
+    )
+    for column, sweep in enumerate(sweeps):
+        for row_index, measure in enumerate(measures):
+            axis = axes[row_index, column]
+            values = [
+                [
+                    r[measure]
+                    for r in rows
+                    if r["perturbation"] == sweep.name and r["level"] == level
+                ]
+                for level in sweep.levels
+            ]
+            means = np.array([np.mean(v) for v in values])
+            half_widths = np.array(
+                [mean_confidence_interval(v)[1] if len(v) > 1 else 0.0 for v in values]
+            )
+            axis.plot(sweep.levels, means, marker="o")
+            axis.fill_between(sweep.levels, means - half_widths, means + half_widths, alpha=0.2)
+            axis.set_xlabel(sweep.label)
+            axis.set_ylabel("success rate" if measure == "success" else "return")
+    figure.suptitle(title)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return path

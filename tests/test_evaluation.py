@@ -1,0 +1,333 @@
+"""Robustness sweeps, the evaluation recipe, the aggregation recipe and launcher sweeps, on real envs."""
+
+from __future__ import annotations
+
+import csv
+import functools
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from torchrl_mtc.evaluation import (
+    METAWORLD_SWEEPS,
+    PAPER_SWEEPS,
+    collect_trajectories,
+    make_batched_env,
+    paper_sweep,
+    robustness_sweep,
+)
+from torchrl_mtc.training import make_env
+
+ROOT = Path(__file__).resolve().parents[1]
+RECIPES = ROOT / "recipes"
+TINY = [
+    "network.actor_hidden=[32,32]",
+    "network.critic_hidden=[32,32]",
+    "network.encoder_hidden=[32,32]",
+    "network.predictor_lstm_hidden=16",
+    "network.predictor_mlp_hidden=[16,16]",
+    "network.latent_dim=8",
+    "env.batch_size=16",
+    "env.episode_length=100",
+    "collector.init_random_frames=200",
+    "eval.episodes=2",
+    "logger.interval_frames=100",
+    "algo.history_length=2",
+    "collector.total_frames=300",
+    "eval.interval_frames=300",
+    "checkpoint.interval_frames=300",
+]
+ENV = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}
+
+
+def _recipe(name: str, *arguments: str, check: bool = True) -> subprocess.CompletedProcess:
+    result = subprocess.run(
+        [sys.executable, str(RECIPES / name), *arguments],
+        cwd=ROOT,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    if check and result.returncode != 0:
+        raise AssertionError(f"{name} failed:\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}")
+    return result
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as file:
+        return list(csv.DictReader(file))
+
+
+def _constant_policy(value: float, action_dim: int = 2):
+    def policy(tensordict):
+        action = torch.full((*tensordict.batch_size, action_dim), value)
+        return tensordict.set("action", action)
+
+    return policy
+
+
+def _finger_env_fn(perturbation: dict, episode_length: int = 20):
+    return make_env(
+        "dmc", "spin", domain="finger", episode_length=episode_length, perturbation=perturbation
+    )
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny finger_spin run folder (config.yaml, metrics.csv, checkpoints/, policy.pt)."""
+    folder = tmp_path_factory.mktemp("runs") / "finger_spin"
+    _recipe("mtc_sac.py", *TINY, f"hydra.run.dir={folder}")
+    return folder
+
+
+# ----------------------------------------------------------------------------- library
+def test_paper_sweeps_hold_the_paper_levels() -> None:
+    assert PAPER_SWEEPS["obs_noise"].levels == (0.0, 0.02, 0.04, 0.06, 0.08, 0.1)
+    assert PAPER_SWEEPS["mass"].levels == (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75)
+    assert max(METAWORLD_SWEEPS["action_noise"].levels) == 2.0
+    assert PAPER_SWEEPS["mass"].perturbation(1.0) == {}
+    assert PAPER_SWEEPS["action_noise"].perturbation(0.3, {"distractor_dim": 4}) == {
+        "distractor_dim": 4,
+        "action_noise_std": 0.3,
+    }
+    with pytest.raises(ValueError, match="unknown sweep 'wind'.*obs_noise"):
+        paper_sweep("wind")
+
+
+def _walker_env_fn(perturbation: dict):
+    return make_env("dmc", "stand", domain="walker", episode_length=20, perturbation=perturbation)
+
+
+def test_robustness_sweep_rounds_seeding_and_perturbation() -> None:
+    policy = _constant_policy(0.5, action_dim=6)
+    arguments = {"levels": [0.25, 1.0], "episodes": 3, "max_steps": 20, "workers": 2}
+    rows = robustness_sweep(policy, _walker_env_fn, "mass", **arguments)
+    assert [(row["level"], row["episode"]) for row in rows] == [(0.25, i) for i in range(3)] + [
+        (1.0, i) for i in range(3)
+    ]
+    again = robustness_sweep(policy, _walker_env_fn, "mass", **arguments)
+    assert [row["return"] for row in rows] == [row["return"] for row in again]
+    light, normal = rows[0]["return"], rows[3]["return"]
+    assert light != normal  # a lighter walker falls otherwise
+    assert rows[0]["return"] != rows[1]["return"]  # each episode starts elsewhere
+
+
+def test_robustness_sweep_rejects_a_level_the_policy_cannot_observe() -> None:
+    with pytest.raises(ValueError, match=r"distractors=4 .*shape \[13\].*takes \[9\]"):
+        robustness_sweep(
+            _constant_policy(0.0),
+            _finger_env_fn,
+            "distractors",
+            levels=[4],
+            episodes=1,
+            max_steps=5,
+            observation_shape=[9],
+        )
+
+
+def test_metaworld_sweep_reports_success() -> None:
+    def env_fn(perturbation):
+        return make_env("metaworld", "drawer-open-v3", episode_length=10, perturbation=perturbation)
+
+    policy = lambda td: td.set("action", torch.zeros(*td.batch_size, 4))  # noqa: E731
+    rows = robustness_sweep(
+        policy, env_fn, METAWORLD_SWEEPS["action_noise"], levels=[2.0], episodes=2, max_steps=10
+    )
+    assert len(rows) == 2
+    assert all(row["success"] in (0.0, 1.0) for row in rows)
+
+
+def test_collect_trajectories_shapes_and_determinism() -> None:
+    env = make_batched_env(functools.partial(_finger_env_fn, {}, 15), 2)
+    env.set_seed(3)
+    first = collect_trajectories(_constant_policy(0.5), env, episodes=3, steps=12)
+    env.set_seed(3)
+    second = collect_trajectories(_constant_policy(0.5), env, episodes=3, steps=12)
+    env.close()
+    assert first.states.shape == (3, 12, 9) and first.actions.shape == (3, 12, 2)
+    assert (first.actions == 0.5).all()
+    assert (first.states == second.states).all()
+    assert not (first.states[0] == first.states[1]).all()  # each sub-env starts elsewhere
+
+
+# ----------------------------------------------------------------------------- evaluate.py
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("sweep", "levels"),
+    [
+        ("obs_noise", "[0.0,0.1]"),
+        ("action_noise", "[0.0,0.5]"),
+        ("mass", "[0.5,1.0]"),
+        ("distractors", None),
+    ],
+)
+def test_evaluate_each_sweep(
+    trained_run: Path, tmp_path: Path, sweep: str, levels: str | None
+) -> None:
+    metrics = sweep == "mass"
+    arguments = [
+        f"run={trained_run}",
+        f"sweep={sweep}",
+        "episodes=2",
+        "max_steps=20",
+        f"out={tmp_path}",
+        f"metrics={str(metrics).lower()}",
+        "trajectories=3",
+        "horizons=[3,5]",
+        "predictor_epochs=2",
+    ]
+    _recipe("evaluate.py", *arguments, *([f"levels={levels}"] if levels else []))
+    rows = _rows(tmp_path / "robustness.csv")
+    expected_levels = [float(v) for v in levels.strip("[]").split(",")] if levels else [0.0]
+    assert [float(row["level"]) for row in rows] == [
+        level for level in expected_levels for _ in range(2)
+    ]
+    assert {(row["task"], row["method"], row["seed"], row["perturbation"]) for row in rows} == {
+        ("finger_spin", "mtc", "0", sweep)
+    }
+    assert (tmp_path / "robustness.png").stat().st_size > 0
+    assert (tmp_path / "compressibility.csv").exists() == metrics
+    if metrics:
+        assert len(_rows(tmp_path / "compressibility.csv")) == 3
+        assert [row["horizon"] for row in _rows(tmp_path / "predictability.csv")] == ["3", "5"]
+        assert (tmp_path / "trajectories.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_evaluate_from_checkpoint_matches_policy_file(trained_run: Path, tmp_path: Path) -> None:
+    from_checkpoint = tmp_path / "checkpoint_only"
+    from_checkpoint.mkdir()
+    for name in ("config.yaml", "checkpoints"):
+        os.symlink(trained_run / name, from_checkpoint / name)
+    common = ["sweep=obs_noise", "levels=[0.1]", "episodes=2", "max_steps=20", "metrics=false"]
+    _recipe("evaluate.py", f"run={trained_run}/policy.pt", f"out={tmp_path / 'policy'}", *common)
+    _recipe("evaluate.py", f"run={from_checkpoint}", *common)
+    returns = [row["return"] for row in _rows(tmp_path / "policy" / "robustness.csv")]
+    assert returns == [row["return"] for row in _rows(from_checkpoint / "robustness.csv")]
+
+
+def test_evaluate_rejects_bad_inputs(trained_run: Path, tmp_path: Path) -> None:
+    sys.path.insert(0, str(RECIPES))
+    try:
+        from evaluate_utils import check_observation, load_run, make_env_fn, sweep_names
+    finally:
+        sys.path.remove(str(RECIPES))
+
+    with pytest.raises(ValueError, match=r"sweep='wind' is unknown.*'mass'.*'all'"):
+        sweep_names("wind")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="holds no policy.pt and no checkpoints"):
+        load_run(str(tmp_path / "empty"))
+
+    wrong = tmp_path / "wrong_task"
+    wrong.mkdir()
+    config = OmegaConf.load(trained_run / "config.yaml")
+    config.env = OmegaConf.merge(
+        OmegaConf.load(ROOT / "configs/env/metaworld/drawer-open.yaml"), {"episode_length": 10}
+    )
+    OmegaConf.save(config, wrong / "config.yaml")
+    os.symlink(trained_run / "policy.pt", wrong / "policy.pt")
+    run = load_run(str(wrong))
+    env = make_env_fn(run, 10)({})
+    with pytest.raises(
+        ValueError, match=r"takes 'observation' of shape \[9\].*observes shape \[39\]"
+    ):
+        check_observation(run, env)
+    env.close()
+
+
+@pytest.mark.slow
+def test_evaluate_cli_reports_unknown_sweep(trained_run: Path) -> None:
+    result = _recipe("evaluate.py", f"run={trained_run}", "sweep=wind", check=False)
+    assert result.returncode != 0
+    assert (
+        "sweep='wind' is unknown; choose one of ['obs_noise', 'action_noise', 'mass', 'distractors', 'all']"
+        in (result.stderr)
+    )
+
+
+# ----------------------------------------------------------------------------- sweeps and aggregate.py
+@pytest.mark.slow
+def test_submitit_local_multirun_then_aggregate(tmp_path: Path) -> None:
+    sweep_dir = tmp_path / "multirun"
+    _recipe(
+        "mtc_sac.py",
+        "-m",
+        "hydra/launcher=submitit_local",
+        f"hydra.sweep.dir={sweep_dir}",
+        *TINY,
+        "seed=0,1",
+    )
+    runs = sorted(path.name for path in sweep_dir.iterdir() if (path / "policy.pt").exists())
+    assert runs == ["0_finger_spin_mtc_seed0", "1_finger_spin_mtc_seed1"]
+
+    result = _recipe("aggregate.py", str(sweep_dir), "--reps", "200")
+    out = sweep_dir / "aggregate"
+    assert str(out) in result.stdout
+    final = _rows(out / "final_returns.csv")
+    assert sorted((row["task"], row["method"], row["seed"]) for row in final) == [
+        ("finger_spin", "mtc", "0"),
+        ("finger_spin", "mtc", "1"),
+    ]
+    table = (out / "results_table.md").read_text().splitlines()
+    assert table[0] == "| Task | mtc |"
+    assert table[2].startswith("| finger_spin | ") and "±" in table[2]
+
+
+def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
+    sys.path.insert(0, str(RECIPES))
+    try:
+        from aggregate import aggregate
+    finally:
+        sys.path.remove(str(RECIPES))
+
+    for method, quality in (("mtc", 1.0), ("sac", 0.8)):
+        for seed in (0, 1, 2):
+            folder = tmp_path / f"{method}_{seed}"
+            folder.mkdir()
+            OmegaConf.save(
+                {"env": {"name": "walker_stand"}, "algo": {"name": method}, "seed": seed},
+                folder / "config.yaml",
+            )
+            (folder / "metrics.csv").write_text(
+                f"frames,eval_return\n100,\n200,{900 * quality + seed}\n"
+            )
+            labels = f"walker_stand,{method},{seed}"
+            robustness = ["task,method,seed,perturbation,level,episode,return"]
+            robustness += [
+                f"{labels},mass,{level},{episode},{quality * (1000 - 400 * abs(level - 1)) + episode}"
+                for level in (0.5, 1.0)
+                for episode in range(2)
+            ]
+            (folder / "robustness.csv").write_text("\n".join(robustness) + "\n")
+            sizes = ["task,method,seed,trajectory,steps,compressed_bytes"]
+            sizes += [f"{labels},{i},1000,{int(1000 / quality) + i}" for i in range(3)]
+            (folder / "compressibility.csv").write_text("\n".join(sizes) + "\n")
+
+    out = aggregate(tmp_path, reps=200)
+    for name in (
+        "results_table.md",
+        "iqm.png",
+        "performance_profiles.png",
+        "robustness_mass.png",
+        "compressibility.png",
+    ):
+        assert (out / name).stat().st_size > 0, name
+    iqm = {row["method"]: float(row["iqm"]) for row in _rows(out / "iqm.csv")}
+    assert iqm["mtc"] == pytest.approx(1.0, abs=0.01) and iqm["sac"] < 0.9
+    curves = {
+        (row["method"], float(row["level"])): float(row["mean"])
+        for row in _rows(out / "robustness.csv")
+    }
+    assert curves["mtc", 1.0] == pytest.approx(1.0) and curves["sac", 1.0] == pytest.approx(
+        0.8, abs=0.01
+    )
+    assert curves["mtc", 0.5] == pytest.approx(0.8, abs=0.01)
+    sizes = {row["method"]: float(row["mean"]) for row in _rows(out / "compressibility.csv")}
+    assert sizes["mtc"] < sizes["sac"] <= 1.0
