@@ -146,21 +146,23 @@ def write_results_table(
     (out / "results_table.md").write_text(
         results_table_markdown(scores, tasks, confidence=confidence)
     )
-    rows = []
-    for method, array in scores.items():
-        mean, half_width = mean_confidence_interval(array, confidence=confidence)
-        rows += [
-            {
-                "task": task,
-                "method": method,
-                "mean": mean[j],
-                "ci": half_width[j],
-                "seeds": len(seeds),
-            }
-            for j, task in enumerate(tasks)
-        ]
+    rows = _interval_rows(scores, tasks, confidence, "seeds", len(seeds))
     _write_csv(out / "results_table.csv", rows, ("task", "method", "mean", "ci", "seeds"))
     return tasks, scores
+
+
+def _interval_rows(
+    values: Mapping[str, np.ndarray], tasks: Sequence[str], confidence: float, count_name: str, count: int
+) -> list[dict]:
+    """One ``task, method, mean, ci, <count_name>`` row per task and method."""
+    rows = []
+    for method, array in values.items():
+        mean, half_width = mean_confidence_interval(array, confidence=confidence)
+        rows += [
+            {"task": task, "method": method, "mean": mean[j], "ci": half_width[j], count_name: count}
+            for j, task in enumerate(tasks)
+        ]
+    return rows
 
 
 def write_rliable(
@@ -313,19 +315,7 @@ def write_compressibility(runs: Sequence[Run], out: Path, confidence: float) -> 
             plot_normalised_sizes(
                 normalised, tasks, out / "compressibility.png", confidence=confidence
             )
-            rows = []
-            for method, array in normalised.items():
-                mean, half_width = mean_confidence_interval(array, confidence=confidence)
-                rows += [
-                    {
-                        "task": task,
-                        "method": method,
-                        "mean": mean[j],
-                        "ci": half_width[j],
-                        "trajectories": count,
-                    }
-                    for j, task in enumerate(tasks)
-                ]
+            rows = _interval_rows(normalised, tasks, confidence, "trajectories", count)
             _write_csv(
                 out / "compressibility.csv", rows, ("task", "method", "mean", "ci", "trajectories")
             )

@@ -9,6 +9,21 @@ from torchrl.data import Bounded
 from torchrl_mtc.modules import MTCNetworks, make_mtc_networks
 from torchrl_mtc.objectives import MTCLoss
 
+# Overrides that make a recipe run take seconds: tiny networks, short episodes, few frames.
+TINY_RECIPE_OVERRIDES = [
+    "network.actor_hidden=[32,32]",
+    "network.critic_hidden=[32,32]",
+    "network.encoder_hidden=[32,32]",
+    "network.predictor_lstm_hidden=16",
+    "network.predictor_mlp_hidden=[16,16]",
+    "network.latent_dim=8",
+    "env.batch_size=16",
+    "env.episode_length=100",
+    "collector.init_random_frames=200",
+    "eval.episodes=2",
+    "logger.interval_frames=100",
+]
+
 OBS_DIM = 9
 ACTION_DIM = 2
 LATENT_DIM = 6

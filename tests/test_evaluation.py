@@ -13,6 +13,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
+from tests._factories import TINY_RECIPE_OVERRIDES
 from torchrl_mtc.evaluation import (
     METAWORLD_SWEEPS,
     PAPER_SWEEPS,
@@ -26,17 +27,7 @@ from torchrl_mtc.training import make_env
 ROOT = Path(__file__).resolve().parents[1]
 RECIPES = ROOT / "recipes"
 TINY = [
-    "network.actor_hidden=[32,32]",
-    "network.critic_hidden=[32,32]",
-    "network.encoder_hidden=[32,32]",
-    "network.predictor_lstm_hidden=16",
-    "network.predictor_mlp_hidden=[16,16]",
-    "network.latent_dim=8",
-    "env.batch_size=16",
-    "env.episode_length=100",
-    "collector.init_random_frames=200",
-    "eval.episodes=2",
-    "logger.interval_frames=100",
+    *TINY_RECIPE_OVERRIDES,
     "algo.history_length=2",
     "collector.total_frames=300",
     "eval.interval_frames=300",

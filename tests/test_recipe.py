@@ -12,23 +12,12 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from tests._factories import TINY_RECIPE_OVERRIDES
 from torchrl_mtc.training import load_policy, safe_load
 
 ROOT = Path(__file__).resolve().parents[1]
 RECIPE = ROOT / "recipes" / "mtc_sac.py"
-TINY = [
-    "network.actor_hidden=[32,32]",
-    "network.critic_hidden=[32,32]",
-    "network.encoder_hidden=[32,32]",
-    "network.predictor_lstm_hidden=16",
-    "network.predictor_mlp_hidden=[16,16]",
-    "network.latent_dim=8",
-    "env.batch_size=16",
-    "env.episode_length=100",
-    "collector.init_random_frames=200",
-    "eval.episodes=2",
-    "logger.interval_frames=100",
-]
+TINY = TINY_RECIPE_OVERRIDES
 # tiny networks: one thread each is faster than contending for the cores
 ENV = {**os.environ, "MUJOCO_GL": "egl", "RL_WARNINGS": "0", "OMP_NUM_THREADS": "1"}
 
