@@ -526,13 +526,15 @@ class MTCLoss(LossModule):
 
 
 def _stored_action_log_prob(distribution, stored_action: Tensor, batch: int) -> Tensor:
-    """log pi(a_t | s_t) of the stored action under the first half of a [2, B] policy distribution."""
-    limit = 1.0 - 1e-6
-    low = distribution.low if hasattr(distribution, "low") else -1.0
-    high = distribution.high if hasattr(distribution, "high") else 1.0
-    action = torch.maximum(torch.minimum(stored_action, high * limit), low * limit)
-    both = torch.stack([action, action])
-    return distribution.log_prob(both)[0].reshape(batch)
+    """log pi(a_t | s_t) of the stored action under the first half of a [2, B] policy distribution.
+
+    The action is moved inside the open interval (low, high) by 1e-6 of its width: a tanh
+    policy gives actions on the bounds (uniform random ones may be there) no finite density.
+    """
+    low, high = distribution.low, distribution.high
+    margin = 1e-6 * (high - low)
+    action = torch.maximum(torch.minimum(stored_action, high - margin), low + margin)
+    return distribution.log_prob(torch.stack([action, action]))[0].reshape(batch)
 
 
 def _frozen(module: nn.Module):
