@@ -100,44 +100,46 @@ def main(cfg: DictConfig) -> None:
             row["eval_success"] = float(np.mean(result["success"]))
         log_row(row)
 
-    collector = make_collector(
-        train_env,
-        networks.actor,
-        total_frames=cfg.collector.total_frames - progress.frames,
-        frames_per_batch=cfg.collector.frames_per_batch,
-        init_random_frames=max(0, cfg.collector.init_random_frames - progress.frames),
-        policy_device=device,
-    )
-    updates_per_batch = cfg.collector.frames_per_batch * cfg.optim.utd_ratio
-    last_traj_id = progress.traj_offset - 1
-    bar = tqdm(
-        total=cfg.collector.total_frames, initial=progress.frames, desc=cfg.run_name, unit="frame", mininterval=2.0
-    )
-    for batch in collector:
-        batch = label_trajectories(batch, progress)
-        last_traj_id = max(last_traj_id, int(batch["collector", "traj_ids"].max()))
-        replay.extend(batch)
-        record_episodes(batch, progress)
-        progress.frames += batch.numel()
-        if len(replay) >= cfg.collector.init_random_frames:
-            for _ in range(updates_per_batch):
-                progress.add_stats(update())
+    def train(frames: int) -> None:
+        collector = make_collector(
+            train_env,
+            networks.actor,
+            total_frames=frames,
+            frames_per_batch=cfg.collector.frames_per_batch,
+            init_random_frames=max(0, cfg.collector.init_random_frames - progress.frames),
+            policy_device=device,
+        )
+        updates_per_batch = cfg.collector.frames_per_batch * cfg.optim.utd_ratio
+        last_traj_id = progress.traj_offset - 1
+        bar = tqdm(
+            total=cfg.collector.total_frames, initial=progress.frames, desc=cfg.run_name, unit="frame", mininterval=2.0
+        )
+        for batch in collector:
+            batch = label_trajectories(batch, progress)
+            last_traj_id = max(last_traj_id, int(batch["collector", "traj_ids"].max()))
+            replay.extend(batch)
+            record_episodes(batch, progress)
+            progress.frames += batch.numel()
+            if len(replay) >= cfg.collector.init_random_frames:
+                for _ in range(updates_per_batch):
+                    progress.add_stats(update())
 
-        if progress.frames % cfg.eval.interval_frames == 0:
-            run_evaluation()
-        elif progress.frames % cfg.logger.interval_frames == 0:
-            log_row(progress.pop_row())
-        if progress.frames % cfg.checkpoint.interval_frames == 0:
-            save_checkpoint(checkpoints, cfg, progress, loss, optimizers, replay, last_traj_id)
-        bar.update(batch.numel())
-        bar.set_postfix(updates=progress.updates, eval_return=progress.last_eval_return, refresh=False)
-    bar.close()
-    collector.shutdown()
+            finished = progress.frames >= cfg.collector.total_frames
+            if finished or progress.frames % cfg.eval.interval_frames == 0:
+                run_evaluation()
+            elif progress.frames % cfg.logger.interval_frames == 0:
+                log_row(progress.pop_row())
+            if finished or progress.frames % cfg.checkpoint.interval_frames == 0:
+                save_checkpoint(checkpoints, cfg, progress, loss, optimizers, replay, last_traj_id)
+            bar.update(batch.numel())
+            bar.set_postfix(updates=progress.updates, eval_return=progress.last_eval_return, refresh=False)
+        bar.close()
+        collector.shutdown()
 
-    if progress.frames % cfg.eval.interval_frames:
-        run_evaluation()
-    if progress.frames % cfg.checkpoint.interval_frames:
-        save_checkpoint(checkpoints, cfg, progress, loss, optimizers, replay, last_traj_id)
+    remaining = cfg.collector.total_frames - progress.frames
+    if remaining > 0:
+        train(remaining)
+
     save_final_policy(run_dir, cfg, networks, train_env)
     plot_learning_curve(run_dir / "metrics.csv", run_dir / "learning_curve.png", title=cfg.run_name)
     print(f"run folder: {run_dir}")

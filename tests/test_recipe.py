@@ -88,7 +88,7 @@ def test_metaworld_task_trains_and_logs_success(tmp_path):
 
 @pytest.mark.slow
 def test_sigkill_mid_run_resumes_from_last_checkpoint(tmp_path):
-    overrides = ["algo.history_length=2", "collector.total_frames=1200", "eval.interval_frames=600",
+    overrides = ["algo.history_length=2", "collector.total_frames=1500", "eval.interval_frames=600",
                  "checkpoint.interval_frames=300", f"hydra.run.dir={tmp_path}"]
     process = subprocess.Popen(
         [sys.executable, str(RECIPE), *TINY, *overrides],
@@ -98,17 +98,17 @@ def test_sigkill_mid_run_resumes_from_last_checkpoint(tmp_path):
     deadline = time.time() + 240
     while not first_checkpoint.exists() and time.time() < deadline and process.poll() is None:
         time.sleep(0.2)
-    time.sleep(1.0)  # let it get past the checkpoint, mid-way to the next one
+    time.sleep(0.3)  # let it get past the checkpoint, mid-way to the next one
     assert process.poll() is None, "the run finished before it could be killed"
     os.kill(process.pid, signal.SIGKILL)
     process.wait()
     killed_at = safe_load(sorted((tmp_path / "checkpoints").glob("checkpoint_*.pt"))[-1])["frames"]
-    assert killed_at < 1200
+    assert killed_at < 1500
 
     run_recipe(tmp_path, f"resume={tmp_path}")
-    rows = check_run_folder(tmp_path, 1200, 2)
+    rows = check_run_folder(tmp_path, 1500, 2)
     frames = [int(row["frames"]) for row in rows]
-    assert frames == list(range(100, 1201, 100))  # every row once, none torn
+    assert frames == list(range(100, 1501, 100))  # every row once, none torn
     assert all(len(row) == len(rows[0]) and None not in row.values() for row in rows)
     updates = [int(row["updates"]) for row in rows]
     assert updates == sorted(updates)  # the update counter continued
