@@ -268,9 +268,7 @@ class PhysicsScaling(EnvSeededTransform):
         self._write_scaled()
         return tensordict_reset
 
-    def _step(
-        self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
-    ) -> TensorDictBase:
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         return next_tensordict
 
     def close(self) -> None:
@@ -344,7 +342,6 @@ class MassScaling(PhysicsScaling):
         model.body_subtreemass[:] = subtree_mass
 
 
-
 class FrictionScaling(PhysicsScaling):
     """Scales geom friction coefficients (``geom_friction``: sliding, torsional, rolling).
 
@@ -362,7 +359,6 @@ class FrictionScaling(PhysicsScaling):
         super().__init__("geom_friction", scale, elements=geoms)
 
     _element_label = "geoms"
-
 
 
 class DampingScaling(PhysicsScaling):
@@ -384,7 +380,6 @@ class DampingScaling(PhysicsScaling):
     _element_label = "joints"
 
 
-
 class ActuatorGearScaling(PhysicsScaling):
     """Scales actuator gear (``actuator_gear``), i.e. the force an action produces.
 
@@ -402,4 +397,3 @@ class ActuatorGearScaling(PhysicsScaling):
         super().__init__("actuator_gear", scale, elements=actuators)
 
     _element_label = "actuators"
-
