@@ -1,4 +1,4 @@
-"""Checks of user-supplied perturbation strengths, shared by the transforms."""
+"""Checks of user-supplied values (perturbation strengths, task names), shared by the envs."""
 
 from __future__ import annotations
 
@@ -38,3 +38,12 @@ def format_values(values: torch.Tensor) -> str:
     if values.ndim == 0:
         return f"{values.item():g}"
     return "[" + ", ".join(f"{value:g}" for value in values.tolist()) + "]"
+
+
+def check_dmc_task(domain: str, task: str) -> None:
+    """Raises ``ValueError`` listing the valid tasks when ``domain/task`` is not a dm_control task."""
+    from dm_control import suite
+
+    if (domain, task) not in suite.ALL_TASKS:
+        valid = [f"{name[0]}/{name[1]}" for name in suite.ALL_TASKS]
+        raise ValueError(f"Unknown dm_control task {domain}/{task}; valid tasks: {valid}.")

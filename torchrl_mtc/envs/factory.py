@@ -9,16 +9,14 @@ from torchrl.envs import (
     CatTensors,
     Compose,
     DMControlEnv,
-    DMControlWrapper,
     DoubleToFloat,
     EnvBase,
     GymEnv,
-    PermuteTransform,
     Transform,
     TransformedEnv,
 )
 
-from torchrl_mtc.envs._validation import as_std
+from torchrl_mtc.envs._validation import as_std, check_dmc_task
 from torchrl_mtc.envs.action_noise import ActionNoise
 from torchrl_mtc.envs.distractors import SpuriousDistractors
 from torchrl_mtc.envs.observation_noise import ObservationNoise
@@ -41,7 +39,8 @@ def make_dmc_env(
     States: the task's observation entries are concatenated, in dm_control's
     order, into one float32 ``"observation"`` vector. Pixels: a uint8
     ``"pixels"`` entry of shape ``[3, image_size, image_size]`` rendered from
-    ``camera_id`` (frame stacking and augmentation are left to the caller).
+    ``camera_id`` once per agent step (it is :func:`~torchrl_mtc.envs.pixels.make_dmc_pixel_env`
+    with one frame and ``frame_skip`` as the action repeat).
     Rewards and actions are float32 either way.
 
     Args:
@@ -62,31 +61,21 @@ def make_dmc_env(
         >>> env.observation_spec["observation"].shape, env.observation_spec["observation"].dtype
         (torch.Size([9]), torch.float32)
     """
-    from dm_control import suite
-
-    if (domain, task) not in suite.ALL_TASKS:
-        valid = [f"{name[0]}/{name[1]}" for name in suite.ALL_TASKS]
-        raise ValueError(f"Unknown dm_control task {domain}/{task}; valid tasks: {valid}.")
     if from_pixels:
-        # DMControlEnv forwards render_kwargs to the task constructor, so wrap the task instead.
-        env = DMControlWrapper(
-            suite.load(domain, task),
-            from_pixels=True,
-            pixels_only=True,
-            render_kwargs={"height": image_size, "width": image_size},
-            camera_id=camera_id,
-            frame_skip=frame_skip,
-            device=device,
+        from torchrl_mtc.envs.pixels import make_dmc_pixel_env  # imports dm_control
+
+        pixel_env = make_dmc_pixel_env(
+            domain, task, seed, frame_stack=1, action_repeat=frame_skip, image_size=image_size, camera_id=camera_id
         )
-        flatten: Transform = PermuteTransform((-1, -3, -2), in_keys=["pixels"])
-    else:
-        env = DMControlEnv(domain, task, frame_skip=frame_skip, device=device)
-        flatten = CatTensors(
-            list(env.observation_spec.keys()),
-            out_key="observation",
-            sort=False,
-            unsqueeze_if_oor=True,
-        )
+        return pixel_env.to(device)
+    check_dmc_task(domain, task)
+    env = DMControlEnv(domain, task, frame_skip=frame_skip, device=device)
+    flatten = CatTensors(
+        list(env.observation_spec.keys()),
+        out_key="observation",
+        sort=False,
+        unsqueeze_if_oor=True,
+    )
     env.set_seed(seed)
     return TransformedEnv(env, Compose(flatten, DoubleToFloat()))
 

@@ -22,6 +22,8 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
+from torchrl_mtc.envs._validation import check_dmc_task
+
 #: Action repeat per domain of the PlaNet benchmark (Hafner et al., 2019), used by SAC-AE,
 #: CURL, DrQ, RPC and MTC on the image-based DMC tasks.
 PLANET_ACTION_REPEAT: dict[str, int] = {
@@ -127,9 +129,7 @@ def make_dmc_pixel_env(
     """
     from dm_control import suite
 
-    if (domain, task) not in suite.ALL_TASKS:
-        valid = [f"{name[0]}/{name[1]}" for name in suite.ALL_TASKS]
-        raise ValueError(f"Unknown dm_control task {domain}/{task}; valid tasks: {valid}.")
+    check_dmc_task(domain, task)
     if action_repeat is None:
         if domain not in PLANET_ACTION_REPEAT:
             raise ValueError(
