@@ -19,7 +19,7 @@ workers: null
 parallel: false
 # seed of the evaluation envs (the same for every level)
 seed: 0
-# compressibility.csv, predictability.csv and trajectories.png
+# compressibility.csv, predictability.csv, trajectory.csv and trajectories.png
 metrics: true
 # trajectories and steps per trajectory measured (paper: 30 of 1000 steps)
 trajectories: 30

@@ -2,10 +2,11 @@
 
     python recipes/aggregate.py multirun/<time>            # writes multirun/<time>/aggregate/
     python recipes/aggregate.py multirun/<time> --out results --reps 2000
+    python recipes/aggregate.py multirun/<time> --paper docs/results/paper_table1.csv
 
 Every folder under the sweep holding ``config.yaml`` and ``metrics.csv`` is a run; its
-``robustness.csv``, ``compressibility.csv`` and ``predictability.csv`` (``evaluate.py``)
-are used when present. Runs are grouped by task and method (``algo.name``); runs trained
+``robustness.csv``, ``compressibility.csv``, ``predictability.csv``, ``trajectory.csv`` and
+``episode.mp4`` (``evaluate.py``) are used when present. Runs are grouped by task and method (``algo.name``); runs trained
 with distractors count as their own task. Scores are compared over the seeds every method
 has on every task.
 """
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import re
 import sys
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
@@ -24,16 +26,20 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from torchrl_mtc.envs import PAPER_SWEEPS
+from torchrl_mtc.evaluation import read_video_frames
 from torchrl_mtc.metrics import (
     interquartile_mean,
     mean_confidence_interval,
     normalise_by_best_mean,
     normalise_by_largest,
     performance_profiles,
+    plot_frame_strips,
     plot_interval_estimates,
+    plot_learning_curves,
     plot_normalised_sizes,
     plot_performance_profiles,
     plot_robustness_curves,
+    plot_trajectories,
     results_table_markdown,
 )
 
@@ -69,6 +75,10 @@ class Run:
     seed: int
     final_return: float
     final_success: float | None
+    #: frames of the final evaluation
+    frames: int
+    #: ``{frames: eval_return}`` of every evaluation during training
+    evaluations: dict[int, float]
 
 
 def _read_csv(path: Path) -> list[dict[str, str]]:
@@ -106,9 +116,34 @@ def find_runs(root: Path) -> list[Run]:
                 int(config.seed),
                 float(evaluated[-1]["eval_return"]),
                 float(success) if success else None,
+                int(evaluated[-1]["frames"]),
+                {int(row["frames"]): float(row["eval_return"]) for row in evaluated},
             )
         )
     return runs
+
+
+def _slug(task: str) -> str:
+    """A file-name form of a task name: ``walker_stand (8 distractors)`` -> ``walker_stand_8_distractors``."""
+    return re.sub(r"[^A-Za-z0-9]+", "_", task).strip("_")
+
+
+def _frames_of(runs: Sequence[Run]) -> dict[tuple[str, str], str]:
+    """``(task, method) -> frames`` of the final evaluations, ``"a-b"`` where the seeds differ."""
+    frames: dict[tuple[str, str], set[int]] = defaultdict(set)
+    for r in runs:
+        frames[r.task, r.method].add(r.frames)
+    for (task, method), values in sorted(frames.items()):
+        if len(values) > 1:
+            print(
+                f"{task} {method}: the seeds' final evaluations are at different frames "
+                f"{sorted(values)}; their returns are compared anyway",
+                file=sys.stderr,
+            )
+    return {
+        cell: str(min(values)) if len(values) == 1 else f"{min(values)}-{max(values)}"
+        for cell, values in frames.items()
+    }
 
 
 def score_grid(cells: Cells) -> tuple[list[str], dict[str, np.ndarray], list[int]]:
@@ -145,11 +180,12 @@ def write_results_table(
                 "seed": r.seed,
                 "final_return": r.final_return,
                 "final_success": "" if r.final_success is None else r.final_success,
+                "frames": r.frames,
                 "run": str(r.folder),
             }
             for r in runs
         ],
-        ("task", "method", "seed", "final_return", "final_success", "run"),
+        ("task", "method", "seed", "final_return", "final_success", "frames", "run"),
     )
     cells: dict[tuple[str, str], dict[int, list[float]]] = defaultdict(dict)
     for r in runs:
@@ -165,7 +201,10 @@ def write_results_table(
         results_table_markdown(scores, tasks, confidence=confidence)
     )
     rows = _interval_rows(scores, tasks, confidence, "seeds", len(seeds))
-    _write_csv(out / "results_table.csv", rows, ("task", "method", "mean", "ci", "seeds"))
+    frames = _frames_of(runs)
+    for row in rows:
+        row["frames"] = frames[row["task"], row["method"]]
+    _write_csv(out / "results_table.csv", rows, ("task", "method", "mean", "ci", "seeds", "frames"))
     return tasks, scores
 
 
@@ -338,29 +377,152 @@ def write_compressibility(runs: Sequence[Run], out: Path, confidence: float) -> 
                 out / "compressibility.csv", rows, ("task", "method", "mean", "ci", "trajectories")
             )
     if nll:
-        _write_csv(
-            out / "predictability.csv",
-            [
-                {
-                    "task": task,
-                    "method": method,
-                    "horizon": horizon,
-                    "mean_nll": np.mean(values),
-                    "seeds": len(values),
-                }
-                for (task, method, horizon), values in sorted(nll.items())
-            ],
-            ("task", "method", "horizon", "mean_nll", "seeds"),
+        write_predictability(nll, out, confidence)
+
+
+def write_predictability(
+    nll: Mapping[tuple[str, str, int], Sequence[float]], out: Path, confidence: float
+) -> None:
+    """Held-out NLL of the t-step action predictors, per seed: ``predictability.csv`` (mean, CI)
+    and one ``predictability_<task>.png`` per task (NLL against horizon, 90% CI over seeds)."""
+    rows = []
+    for (task, method, horizon), values in sorted(nll.items()):
+        ci = mean_confidence_interval(values, confidence)[1] if len(values) > 1 else float("nan")
+        rows.append(
+            {"task": task, "method": method, "horizon": horizon, "mean_nll": np.mean(values), "ci": ci,
+             "seeds": len(values)}
+        )
+    _write_csv(out / "predictability.csv", rows, ("task", "method", "horizon", "mean_nll", "ci", "seeds"))
+    for task in sorted({task for task, _, _ in nll}):
+        methods = in_paper_order({method for t, method, _ in nll if t == task})
+        horizons = sorted({h for t, _, h in nll if t == task})
+        seeds = min(len(nll[task, m, h]) for m in methods for h in horizons if (task, m, h) in nll)
+        if seeds < 2 or any((task, m, h) not in nll for m in methods for h in horizons):
+            print(f"no predictability figure for {task}: it needs 2 seeds at every horizon", file=sys.stderr)
+            continue
+        curves = {m: np.array([nll[task, m, h][:seeds] for h in horizons]).T for m in methods}
+        plot_robustness_curves(
+            horizons, curves, out / f"predictability_{_slug(task)}.png", confidence=confidence,
+            xlabel="prediction horizon t (steps)", ylabel="held-out NLL of a_{i+t} given a_i",
+            title=f"{task}, {seeds} seeds",
         )
 
 
+def write_learning_curves(runs: Sequence[Run], out: Path, confidence: float) -> None:
+    """Evaluation return against frames, mean and 90% CI over seeds: ``learning_curves.csv`` and
+    one ``learning_curves_<task>.png`` per task, at the frames every run of the task evaluated."""
+    rows = []
+    for task in sorted({r.task for r in runs}):
+        task_runs = [r for r in runs if r.task == task]
+        frames = sorted(set.intersection(*(set(r.evaluations) for r in task_runs)))
+        methods = in_paper_order({r.method for r in task_runs})
+        curves = {}
+        for method in methods:
+            seeds = sorted((r.seed, r) for r in task_runs if r.method == method)
+            array = np.array([[r.evaluations[f] for f in frames] for _, r in seeds])
+            if len(seeds) > 1:
+                curves[method] = array
+                mean, ci = mean_confidence_interval(array, confidence)
+            else:
+                mean, ci = array[0], np.full(len(frames), np.nan)
+            rows += [
+                {"task": task, "method": method, "frames": f, "mean": mean[i], "ci": ci[i], "seeds": len(seeds)}
+                for i, f in enumerate(frames)
+            ]
+        if curves and frames:
+            plot_learning_curves(
+                frames, curves, out / f"learning_curves_{_slug(task)}.png", confidence=confidence,
+                title=f"{task}: mean and {confidence:.0%} CI over seeds",
+            )
+        else:
+            print(f"no learning curves for {task}: they need a method with 2 seeds", file=sys.stderr)
+    _write_csv(out / "learning_curves.csv", rows, ("task", "method", "frames", "mean", "ci", "seeds"))
+
+
+def write_paper_comparison(
+    runs: Sequence[Run], scores: Mapping[str, np.ndarray], tasks: Sequence[str], paper: Path, out: Path,
+    confidence: float,
+) -> None:
+    """These runs' final returns beside the paper's (``paper_comparison.md``/``.csv``).
+
+    ``paper`` is a CSV with the columns ``task, method, mean, ci, seeds, steps`` (the paper's
+    Table 1 is ``docs/results/paper_table1.csv``); methods or tasks it lacks show ``-``.
+    """
+    reference = {(row["task"], row["method"]): row for row in _read_csv(paper)}
+    missing = {"task", "method", "mean", "ci", "seeds", "steps"} - set(next(iter(reference.values()), {}))
+    if not reference or missing:
+        raise ValueError(f"{paper} needs the columns task, method, mean, ci, seeds, steps; missing {sorted(missing)}.")
+    frames = _frames_of(runs)
+    rows, lines = [], [
+        "| Task | Method | this run: mean ± CI | frames | seeds | paper: mean ± CI | steps | seeds |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for j, task in enumerate(tasks):
+        for method, array in scores.items():
+            mean, ci = mean_confidence_interval(array[:, j], confidence)
+            theirs = reference.get((task, method))
+            row = {
+                "task": task, "method": method, "mean": float(mean), "ci": float(ci),
+                "frames": frames[task, method], "seeds": array.shape[0],
+                "paper_mean": theirs["mean"] if theirs else "", "paper_ci": theirs["ci"] if theirs else "",
+                "paper_steps": theirs["steps"] if theirs else "", "paper_seeds": theirs["seeds"] if theirs else "",
+            }
+            rows.append(row)
+            paper_cell = f"{float(theirs['mean']):.0f} ± {float(theirs['ci']):.0f}" if theirs else "-"
+            lines.append(
+                f"| {task} | {method} | {float(mean):.1f} ± {float(ci):.1f} | {row['frames']} | {row['seeds']} | "
+                f"{paper_cell} | {row['paper_steps'] or '-'} | {row['paper_seeds'] or '-'} |"
+            )
+    _write_csv(out / "paper_comparison.csv", rows, tuple(rows[0]) if rows else ("task",))
+    (out / "paper_comparison.md").write_text("\n".join(lines) + "\n")
+
+
+def write_episodes(runs: Sequence[Run], out: Path, frame_steps: Sequence[int], trajectory_steps: int) -> None:
+    """Per task, the lowest-seed run of each method side by side (paper, Figure 1):
+    ``trajectories_<task>.png`` from their ``trajectory.csv`` and ``frames_<task>.png`` from
+    their ``episode.mp4`` at ``frame_steps``."""
+    for task in sorted({r.task for r in runs}):
+        first: dict[str, Run] = {}
+        for r in sorted((r for r in runs if r.task == task), key=lambda r: r.seed):
+            first.setdefault(r.method, r)
+        methods = in_paper_order(first)
+        traced = [m for m in methods if (first[m].folder / "trajectory.csv").exists()]
+        if traced:
+            states, actions = {}, {}
+            for method in traced:
+                rows = _read_csv(first[method].folder / "trajectory.csv")
+                columns = list(rows[0])
+                states[method] = np.array([[float(row[c]) for c in columns if c.startswith("state_")] for row in rows])
+                actions[method] = np.array([[float(row[c]) for c in columns if c.startswith("action_")] for row in rows])
+            plot_trajectories(
+                states, actions, out / f"trajectories_{_slug(task)}.png",
+                state_dims=tuple(range(min(2, min(a.shape[1] for a in states.values())))),
+                action_dims=tuple(range(min(2, min(a.shape[1] for a in actions.values())))),
+                num_steps=trajectory_steps,
+            )
+        filmed = [m for m in methods if (first[m].folder / "episode.mp4").exists()]
+        if filmed:
+            plot_frame_strips(
+                {f"{m} seed {first[m].seed}": read_video_frames(first[m].folder / "episode.mp4", frame_steps)
+                 for m in filmed},
+                out / f"frames_{_slug(task)}.png",
+                steps=frame_steps,
+            )
+
+
 def aggregate(
-    root: Path, out: Path | None = None, confidence: float = 0.9, reps: int = 50_000
+    root: Path,
+    out: Path | None = None,
+    confidence: float = 0.9,
+    reps: int = 50_000,
+    paper: Path | None = None,
+    frame_steps: Sequence[int] = (0, 20, 40, 60, 80, 100, 120, 140),
+    trajectory_steps: int = 250,
 ) -> Path:
     """Writes every table and figure of the runs under ``root`` into ``out`` (``root/aggregate``).
 
     Raises:
-        ValueError: when ``root`` holds no run.
+        ValueError: when ``root`` holds no run, or ``paper`` lacks a column.
     """
     runs = find_runs(root)
     if not runs:
@@ -372,8 +534,12 @@ def aggregate(
     tasks, scores = write_results_table(runs, out, confidence)
     if scores:
         write_rliable(scores, tasks, out, reps)
+        if paper is not None:
+            write_paper_comparison(runs, scores, tasks, paper, out, confidence)
+    write_learning_curves(runs, out, confidence)
     write_robustness(runs, out, confidence)
     write_compressibility(runs, out, confidence)
+    write_episodes(runs, out, frame_steps, trajectory_steps)
     return out
 
 
@@ -391,8 +557,21 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument(
         "--reps", type=int, default=50_000, help="bootstrap replicates of the IQM intervals"
     )
+    parser.add_argument(
+        "--paper", type=Path, default=None,
+        help="a CSV of published scores (task, method, mean, ci, seeds, steps) to set beside these",
+    )
+    parser.add_argument(
+        "--frame-steps", type=int, nargs="+", default=[0, 20, 40, 60, 80, 100, 120, 140],
+        help="time steps of the episode.mp4 frames shown side by side",
+    )
+    parser.add_argument(
+        "--trajectory-steps", type=int, default=250, help="steps of trajectory.csv plotted"
+    )
     args = parser.parse_args(argv)
-    out = aggregate(args.root, args.out, args.confidence, args.reps)
+    out = aggregate(
+        args.root, args.out, args.confidence, args.reps, args.paper, args.frame_steps, args.trajectory_steps
+    )
     print(f"aggregate written to {out}")
     for name in sorted(path.name for path in out.iterdir()):
         print(f"  {name}")

@@ -5,8 +5,9 @@
     python recipes/evaluate.py run=runs/<run folder> sweep=obs_noise metrics=false out=/tmp/eval
 
 Writes robustness.csv and robustness.png, and unless ``metrics=false`` compressibility.csv,
-predictability.csv and trajectories.png, into the run folder (or ``out=``); ``video=true`` adds
-episode.mp4, one deterministic episode of the clean task.
+predictability.csv, trajectory.csv (the first measured trajectory) and trajectories.png, into the
+run folder (or ``out=``); ``video=true`` adds episode.mp4, one deterministic episode of the clean
+task.
 """
 
 from __future__ import annotations
@@ -111,6 +112,16 @@ def main(cfg: DictConfig) -> None:
             out / "predictability.csv",
             [{**labels, "horizon": horizon, "nll": value} for horizon, value in nll.items()],
             ("task", "method", "seed", "horizon", "nll"),
+        )
+        state_columns = [f"state_{i}" for i in range(states.shape[2])]
+        action_columns = [f"action_{i}" for i in range(actions.shape[2])]
+        write_csv(
+            out / "trajectory.csv",
+            [
+                {**labels, "step": t, **dict(zip(state_columns, state, strict=True)), **dict(zip(action_columns, action, strict=True))}
+                for t, (state, action) in enumerate(zip(states[0].tolist(), actions[0].tolist(), strict=True))
+            ],
+            ("task", "method", "seed", "step", *state_columns, *action_columns),
         )
         plot_trajectories(
             {run.method: states[0]},

@@ -9,13 +9,20 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from omegaconf import OmegaConf
 
 from tests._factories import TINY_RECIPE_OVERRIDES
 from torchrl_mtc.envs import METAWORLD_SWEEPS, PAPER_SWEEPS, env_suite, make_env
-from torchrl_mtc.evaluation import collect_trajectories, make_batched_env, robustness_sweep
+from torchrl_mtc.evaluation import (
+    collect_trajectories,
+    make_batched_env,
+    read_video_frames,
+    robustness_sweep,
+)
+from torchrl_mtc.metrics import mean_confidence_interval
 
 ROOT = Path(__file__).resolve().parents[1]
 RECIPES = ROOT / "recipes"
@@ -190,6 +197,11 @@ def test_evaluate_each_sweep(
         assert len(_rows(tmp_path / "compressibility.csv")) == 3
         assert [row["horizon"] for row in _rows(tmp_path / "predictability.csv")] == ["3", "5"]
         assert (tmp_path / "trajectories.png").stat().st_size > 0
+        trajectory = _rows(tmp_path / "trajectory.csv")
+        assert [int(row["step"]) for row in trajectory] == list(range(20))
+        assert sum(key.startswith("state_") for key in trajectory[0]) == 9  # finger spin
+        assert sum(key.startswith("action_") for key in trajectory[0]) == 2
+        assert all(-1.0 <= float(row["action_0"]) <= 1.0 for row in trajectory)
 
 
 @pytest.mark.slow
@@ -300,6 +312,8 @@ def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
     finally:
         sys.path.remove(str(RECIPES))
 
+    import imageio.v2 as imageio
+
     for method, quality in (("lz_sac", 0.8), ("mtc", 1.0)):
         for seed in (0, 1, 2):
             folder = tmp_path / f"{method}_{seed}"
@@ -309,8 +323,23 @@ def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
                 folder / "config.yaml",
             )
             (folder / "metrics.csv").write_text(
-                f"frames,eval_return\n100,\n200,{900 * quality + seed}\n"
+                f"frames,eval_return\n100,{100 * quality + seed}\n150,\n200,{900 * quality + seed}\n"
             )
+            (folder / "predictability.csv").write_text(
+                "task,method,seed,horizon,nll\n"
+                + "".join(f"walker_stand,{method},{seed},{h},{h / quality + seed}\n" for h in (3, 5))
+            )
+            if seed == 0:
+                (folder / "trajectory.csv").write_text(
+                    "task,method,seed,step,state_0,state_1,action_0\n"
+                    + "".join(f"walker_stand,{method},0,{t},{t * quality},{-t},{quality}\n" for t in range(5))
+                )
+                imageio.mimwrite(
+                    folder / "episode.mp4",
+                    [np.full((32, 48, 3), 40 * t, np.uint8) for t in range(6)],
+                    fps=5,
+                    macro_block_size=8,
+                )
             labels = f"walker_stand,{method},{seed}"
             robustness = ["task,method,seed,perturbation,level,episode,return"]
             robustness += [
@@ -323,7 +352,9 @@ def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
             sizes += [f"{labels},{i},1000,{int(1000 / quality) + i}" for i in range(3)]
             (folder / "compressibility.csv").write_text("\n".join(sizes) + "\n")
 
-    out = aggregate(tmp_path, reps=200)
+    paper = tmp_path / "paper.csv"
+    paper.write_text("task,method,mean,ci,seeds,steps\nwalker_stand,mtc,983,2,20,1000000\n")
+    out = aggregate(tmp_path, reps=200, paper=paper, frame_steps=(0, 5), trajectory_steps=4)
     assert (out / "results_table.md").read_text().splitlines()[0] == "| Task | mtc | lz_sac |"  # the paper's order, not alphabetical
     for name in (
         "results_table.md",
@@ -331,8 +362,31 @@ def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
         "performance_profiles.png",
         "robustness_mass.png",
         "compressibility.png",
+        "learning_curves_walker_stand.png",
+        "predictability_walker_stand.png",
+        "trajectories_walker_stand.png",
+        "frames_walker_stand.png",
     ):
         assert (out / name).stat().st_size > 0, name
+    assert {row["frames"] for row in _rows(out / "results_table.csv")} == {"200"}
+    curve = {
+        (row["method"], int(row["frames"])): (float(row["mean"]), float(row["ci"]))
+        for row in _rows(out / "learning_curves.csv")
+    }
+    assert sorted(curve) == [("lz_sac", 100), ("lz_sac", 200), ("mtc", 100), ("mtc", 200)]
+    assert curve["mtc", 200][0] == pytest.approx(901.0)
+    assert curve["mtc", 200][1] == pytest.approx(mean_confidence_interval([900.0, 901.0, 902.0])[1])
+    nll = {(row["method"], row["horizon"]): float(row["mean_nll"]) for row in _rows(out / "predictability.csv")}
+    assert nll["mtc", "5"] == pytest.approx(6.0) and nll["lz_sac", "3"] == pytest.approx(3 / 0.8 + 1)
+    comparison = {row["method"]: row for row in _rows(out / "paper_comparison.csv")}
+    assert comparison["mtc"]["paper_mean"] == "983" and comparison["lz_sac"]["paper_mean"] == ""
+    assert float(comparison["mtc"]["mean"]) == pytest.approx(901.0)
+    assert "| walker_stand | mtc | 901.0 ± " in (out / "paper_comparison.md").read_text()
+    with pytest.raises(ValueError, match=r"has 6 frames: no frame at steps \[9\]"):
+        read_video_frames(tmp_path / "mtc_0" / "episode.mp4", [0, 9])
+    paper.write_text("task,method,mean\nwalker_stand,mtc,983\n")
+    with pytest.raises(ValueError, match=r"missing \['ci', 'seeds', 'steps'\]"):
+        aggregate(tmp_path, reps=200, paper=paper)
     iqm = {row["method"]: float(row["iqm"]) for row in _rows(out / "iqm.csv")}
     assert iqm["mtc"] == pytest.approx(1.0, abs=0.01) and iqm["lz_sac"] < 0.9
     curves = {

@@ -11,7 +11,7 @@ too.
 from torchrl_mtc.evaluation.robustness import robustness_sweep
 from torchrl_mtc.evaluation.rollout import Episodes, make_batched_env, run_episodes
 from torchrl_mtc.evaluation.trajectories import Trajectories, collect_trajectories
-from torchrl_mtc.evaluation.video import MujocoFrames, record_episode
+from torchrl_mtc.evaluation.video import MujocoFrames, read_video_frames, record_episode
 
 __all__ = [
     "Episodes",
@@ -19,6 +19,7 @@ __all__ = [
     "Trajectories",
     "collect_trajectories",
     "make_batched_env",
+    "read_video_frames",
     "record_episode",
     "robustness_sweep",
     "run_episodes",

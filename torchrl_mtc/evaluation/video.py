@@ -93,3 +93,33 @@ def record_episode(
     finally:
         frames.close()
     return path, total
+
+
+def read_video_frames(path: str | Path, steps: list[int] | tuple[int, ...]) -> np.ndarray:
+    """The frames of an episode video (``record_episode``) at the given time steps, ``[n, H, W, 3]``.
+
+    Frame ``t`` of such a video shows the state after ``t`` steps (frame 0: the reset).
+
+    Raises:
+        ValueError: for a negative step, or a step past the end of the video.
+    """
+    import imageio.v2 as imageio
+
+    wanted = sorted(set(steps))
+    if not wanted or wanted[0] < 0:
+        raise ValueError(f"steps must be non-negative frame indices, got {list(steps)}.")
+    found: dict[int, np.ndarray] = {}
+    count = 0
+    reader = imageio.get_reader(path)
+    try:
+        for count, frame in enumerate(reader, start=1):
+            if count - 1 in wanted:
+                found[count - 1] = np.asarray(frame)
+            if count > wanted[-1]:
+                break
+    finally:
+        reader.close()
+    missing = [step for step in wanted if step not in found]
+    if missing:
+        raise ValueError(f"{path} has {count} frames: no frame at steps {missing}.")
+    return np.stack([found[step] for step in steps])

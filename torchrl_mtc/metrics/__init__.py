@@ -11,7 +11,9 @@ from torchrl_mtc.metrics.compressibility import (
     trajectory_compressibility,
 )
 from torchrl_mtc.metrics.plots import (
+    plot_frame_strips,
     plot_interval_estimates,
+    plot_learning_curves,
     plot_normalised_sizes,
     plot_performance_profiles,
     plot_robustness_curves,
@@ -38,7 +40,9 @@ __all__ = [
     "normalise_by_best_mean",
     "normalise_by_largest",
     "performance_profiles",
+    "plot_frame_strips",
     "plot_interval_estimates",
+    "plot_learning_curves",
     "plot_normalised_sizes",
     "plot_performance_profiles",
     "plot_robustness_curves",

@@ -23,7 +23,9 @@ from torchrl_mtc.metrics.statistics import (
 )
 
 __all__ = [
+    "plot_frame_strips",
     "plot_interval_estimates",
+    "plot_learning_curves",
     "plot_normalised_sizes",
     "plot_performance_profiles",
     "plot_robustness_curves",
@@ -109,6 +111,37 @@ def plot_trajectories(
     return _save(figure, path)
 
 
+def _plot_bands(
+    x: np.ndarray,
+    scores: Mapping[str, ArrayLike],
+    path: str | os.PathLike,
+    confidence: float,
+    xlabel: str,
+    ylabel: str,
+    title: str | None,
+    x_name: str,
+    marker: str | None,
+) -> Path:
+    """One line per method, the mean over seeds, with its Student-t band."""
+    arrays = as_score_dict(scores, "scores")
+    for method, array in arrays.items():
+        if x.ndim != 1 or array.shape[1] != x.size:
+            raise ValueError(
+                f"scores[{method!r}] has {array.shape[1]} {x_name} but {x_name} has shape {x.shape}."
+            )
+    figure, (axis,) = _figure(5.0, 3.5)
+    for method, array in arrays.items():
+        mean, half_width = mean_confidence_interval(array, confidence=confidence)
+        (line,) = axis.plot(x, mean, marker=marker, label=method)
+        axis.fill_between(x, mean - half_width, mean + half_width, color=line.get_color(), alpha=0.2)
+    axis.set_xlabel(xlabel)
+    axis.set_ylabel(ylabel)
+    if title is not None:
+        axis.set_title(title)
+    axis.legend(fontsize="small")
+    return _save(figure, path)
+
+
 def plot_robustness_curves(
     levels: ArrayLike,
     scores: Mapping[str, ArrayLike],
@@ -144,25 +177,91 @@ def plot_robustness_curves(
         True
     """
     levels = to_numpy(levels).astype(np.float64)
-    arrays = as_score_dict(scores, "scores")
-    for method, array in arrays.items():
-        if levels.ndim != 1 or array.shape[1] != levels.size:
-            raise ValueError(
-                f"scores[{method!r}] has {array.shape[1]} levels but levels has shape "
-                f"{levels.shape}."
-            )
-    figure, (axis,) = _figure(5.0, 3.5)
-    for method, array in arrays.items():
-        mean, half_width = mean_confidence_interval(array, confidence=confidence)
-        (line,) = axis.plot(levels, mean, marker="o", label=method)
-        axis.fill_between(
-            levels, mean - half_width, mean + half_width, color=line.get_color(), alpha=0.2
-        )
-    axis.set_xlabel(xlabel)
-    axis.set_ylabel(ylabel)
-    if title is not None:
-        axis.set_title(title)
-    axis.legend(fontsize="small")
+    return _plot_bands(levels, scores, path, confidence, xlabel, ylabel, title, "levels", "o")
+
+
+def plot_learning_curves(
+    frames: ArrayLike,
+    returns: Mapping[str, ArrayLike],
+    path: str | os.PathLike,
+    confidence: float = 0.9,
+    ylabel: str = "evaluation return",
+    title: str | None = None,
+) -> Path:
+    """Evaluation return against training frames, mean over seeds with a confidence band.
+
+    Args:
+        frames: ``[num_evaluations]`` frames at which every seed was evaluated.
+        returns: ``{method: [num_seeds, num_evaluations]}`` evaluation returns.
+        path: the PNG file to write.
+        confidence: coverage of the Student-t bands.
+        ylabel: y axis label.
+        title: figure title.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Examples:
+        >>> import tempfile, os
+        >>> out = os.path.join(tempfile.mkdtemp(), "learning_curves.png")
+        >>> returns = {"mtc": [[10.0, 300.0], [20.0, 250.0]], "sac": [[5.0, 200.0], [8.0, 260.0]]}
+        >>> plot_learning_curves([10_000, 20_000], returns, out).exists()
+        True
+    """
+    frames = to_numpy(frames).astype(np.float64)
+    return _plot_bands(frames, returns, path, confidence, "frames", ylabel, title, "frames", None)
+
+
+def plot_frame_strips(
+    frames: Mapping[str, ArrayLike],
+    path: str | os.PathLike,
+    steps: Sequence[int] | None = None,
+) -> Path:
+    """Rendered frames of several methods side by side: one row per method, one column per step.
+
+    Args:
+        frames: ``{method: [num_frames, height, width, 3]}`` uint8 frames, the same number
+            for every method.
+        path: the PNG file to write.
+        steps: the time step of each column, written above it (default ``0, 1, ...``).
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Examples:
+        >>> import numpy as np, tempfile, os
+        >>> out = os.path.join(tempfile.mkdtemp(), "frames.png")
+        >>> strips = {"mtc": np.zeros((3, 24, 32, 3), np.uint8), "sac": np.ones((3, 24, 32, 3), np.uint8)}
+        >>> plot_frame_strips(strips, out, steps=[0, 50, 100]).exists()
+        True
+    """
+    _check_methods(frames, "frames")
+    arrays = {method: np.asarray(strip) for method, strip in frames.items()}
+    counts = {method: strip.shape[0] for method, strip in arrays.items()}
+    for method, strip in arrays.items():
+        if strip.ndim != 4 or strip.shape[-1] != 3:
+            raise ValueError(f"frames[{method!r}] has shape {strip.shape}; expected [n, height, width, 3].")
+    if len(set(counts.values())) != 1:
+        raise ValueError(f"every method needs the same number of frames, got {counts}.")
+    columns = next(iter(counts.values()))
+    steps = list(range(columns)) if steps is None else list(steps)
+    if len(steps) != columns:
+        raise ValueError(f"got {len(steps)} steps for {columns} frames per method.")
+    from matplotlib.figure import Figure
+
+    height, width = next(iter(arrays.values())).shape[1:3]
+    scale = 1.6 / width
+    figure = Figure(figsize=(columns * width * scale, len(arrays) * (height * scale + 0.25)), layout="constrained")
+    axes = figure.subplots(len(arrays), columns, squeeze=False)
+    for row, (method, strip) in enumerate(arrays.items()):
+        for column in range(columns):
+            axis = axes[row, column]
+            axis.imshow(strip[column])
+            axis.set_xticks([])
+            axis.set_yticks([])
+            if row == 0:
+                axis.set_title(f"step {steps[column]}", fontsize="small")
+        axes[row, 0].set_ylabel(method)
     return _save(figure, path)
 
 
