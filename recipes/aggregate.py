@@ -3,6 +3,7 @@
     python recipes/aggregate.py multirun/<time>            # writes multirun/<time>/aggregate/
     python recipes/aggregate.py multirun/<time> --out results --reps 2000
     python recipes/aggregate.py multirun/<time> --paper docs/results/paper_table1.csv
+    python recipes/aggregate.py multirun/<time> --frames 50000   # runs still training, at 50k
 
 Every folder under the sweep holding ``config.yaml`` and ``metrics.csv`` is a run; its
 ``robustness.csv``, ``compressibility.csv``, ``predictability.csv``, ``trajectory.csv`` and
@@ -93,8 +94,12 @@ def _write_csv(path: Path, rows: Sequence[Mapping], columns: Sequence[str]) -> N
         writer.writerows(rows)
 
 
-def find_runs(root: Path) -> list[Run]:
-    """The runs under ``root``: folders with ``config.yaml`` and an evaluated ``metrics.csv``."""
+def find_runs(root: Path, frames: int | None = None) -> list[Run]:
+    """The runs under ``root``: folders with ``config.yaml`` and an evaluated ``metrics.csv``.
+
+    With ``frames``, a run's final evaluation is the one at ``frames`` (runs not evaluated there
+    are left out, with a note) and its learning curve stops there.
+    """
     runs = []
     for config_path in sorted(root.rglob("config.yaml")):
         folder = config_path.parent
@@ -102,6 +107,11 @@ def find_runs(root: Path) -> list[Run]:
             continue
         config = OmegaConf.load(config_path)
         evaluated = [row for row in _read_csv(folder / "metrics.csv") if row.get("eval_return")]
+        if frames is not None:
+            evaluated = [row for row in evaluated if int(row["frames"]) <= frames]
+            if not evaluated or int(evaluated[-1]["frames"]) != frames:
+                print(f"skipping {folder}: no evaluation at {frames} frames yet", file=sys.stderr)
+                continue
         if not evaluated:
             print(f"skipping {folder}: metrics.csv has no evaluation yet", file=sys.stderr)
             continue
@@ -518,16 +528,22 @@ def aggregate(
     paper: Path | None = None,
     frame_steps: Sequence[int] = (0, 20, 40, 60, 80, 100, 120, 140),
     trajectory_steps: int = 250,
+    frames: int | None = None,
 ) -> Path:
     """Writes every table and figure of the runs under ``root`` into ``out`` (``root/aggregate``).
+
+    ``frames`` compares the runs at that budget, from their training evaluations only: the
+    robustness, compressibility, predictability and video files of ``evaluate.py`` belong to each
+    run's latest policy, so they are left out then.
 
     Raises:
         ValueError: when ``root`` holds no run, or ``paper`` lacks a column.
     """
-    runs = find_runs(root)
+    runs = find_runs(root, frames)
     if not runs:
+        evaluated = "" if frames is None else f" evaluated at {frames} frames"
         raise ValueError(
-            f"{root} holds no training run (a folder with config.yaml and metrics.csv)."
+            f"{root} holds no training run{evaluated} (a folder with config.yaml and metrics.csv)."
         )
     out = out or root / "aggregate"
     out.mkdir(parents=True, exist_ok=True)
@@ -537,6 +553,9 @@ def aggregate(
         if paper is not None:
             write_paper_comparison(runs, scores, tasks, paper, out, confidence)
     write_learning_curves(runs, out, confidence)
+    if frames is not None:
+        print(f"at {frames} frames: robustness, compressibility and videos left out", file=sys.stderr)
+        return out
     write_robustness(runs, out, confidence)
     write_compressibility(runs, out, confidence)
     write_episodes(runs, out, frame_steps, trajectory_steps)
@@ -568,9 +587,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument(
         "--trajectory-steps", type=int, default=250, help="steps of trajectory.csv plotted"
     )
+    parser.add_argument(
+        "--frames", type=int, default=None,
+        help="compare the runs' training evaluations at this many frames (runs still training)",
+    )
     args = parser.parse_args(argv)
     out = aggregate(
-        args.root, args.out, args.confidence, args.reps, args.paper, args.frame_steps, args.trajectory_steps
+        args.root, args.out, args.confidence, args.reps, args.paper, args.frame_steps,
+        args.trajectory_steps, args.frames,
     )
     print(f"aggregate written to {out}")
     for name in sorted(path.name for path in out.iterdir()):

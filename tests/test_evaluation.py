@@ -384,6 +384,13 @@ def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
     assert "| walker_stand | mtc | 901.0 ± " in (out / "paper_comparison.md").read_text()
     with pytest.raises(ValueError, match=r"has 6 frames: no frame at steps \[9\]"):
         read_video_frames(tmp_path / "mtc_0" / "episode.mp4", [0, 9])
+    at_100 = aggregate(tmp_path, out=tmp_path / "at_100", reps=200, frames=100)
+    assert {float(row["final_return"]) for row in _rows(at_100 / "final_returns.csv")} == {
+        80.0, 81.0, 82.0, 100.0, 101.0, 102.0
+    }
+    assert not (at_100 / "robustness.csv").exists()  # evaluate.py's files belong to the latest policy
+    with pytest.raises(ValueError, match="holds no training run evaluated at 150 frames"):
+        aggregate(tmp_path, out=tmp_path / "at_150", reps=200, frames=150)
     paper.write_text("task,method,mean\nwalker_stand,mtc,983\n")
     with pytest.raises(ValueError, match=r"missing \['ci', 'seeds', 'steps'\]"):
         aggregate(tmp_path, reps=200, paper=paper)
