@@ -292,6 +292,19 @@ def test_submitit_local_multirun_then_aggregate(tmp_path: Path) -> None:
     runs = sorted(path.name for path in sweep_dir.iterdir() if (path / "policy.pt").exists())
     assert runs == ["0_finger_spin_mtc_seed0", "1_finger_spin_mtc_seed1"]
 
+    # the whole sweep continues to a larger budget, each run in its own folder
+    _recipe(
+        "mtc_sac.py",
+        "-m",
+        "hydra/launcher=submitit_local",
+        f"hydra.sweep.dir={tmp_path / 'resumed'}",
+        "resume=" + ",".join(str(sweep_dir / run) for run in runs),
+        "collector.total_frames=400",
+    )
+    for run in runs:
+        rows = _rows(sweep_dir / run / "metrics.csv")
+        assert [int(row["frames"]) for row in rows if row["eval_return"]] == [300, 400]
+
     result = _recipe("aggregate.py", str(sweep_dir), "--reps", "200")
     out = sweep_dir / "aggregate"
     assert str(out) in result.stdout
@@ -300,6 +313,7 @@ def test_submitit_local_multirun_then_aggregate(tmp_path: Path) -> None:
         ("finger_spin", "mtc", "0"),
         ("finger_spin", "mtc", "1"),
     ]
+    assert {row["frames"] for row in final} == {"400"}
     table = (out / "results_table.md").read_text().splitlines()
     assert table[0] == "| Task | mtc |"
     assert table[2].startswith("| finger_spin | ") and "±" in table[2]
