@@ -35,6 +35,7 @@ from torchrl_mtc.metrics import (
     normalise_by_largest,
     performance_profiles,
     plot_frame_strips,
+    plot_interval_curves,
     plot_interval_estimates,
     plot_learning_curves,
     plot_normalised_sizes,
@@ -411,7 +412,7 @@ def write_predictability(
             print(f"no predictability figure for {task}: it needs 2 seeds at every horizon", file=sys.stderr)
             continue
         curves = {m: np.array([nll[task, m, h][:seeds] for h in horizons]).T for m in methods}
-        plot_robustness_curves(
+        plot_interval_curves(
             horizons, curves, out / f"predictability_{_slug(task)}.png", confidence=confidence,
             xlabel="prediction horizon t (steps)", ylabel="held-out NLL of a_{i+t} given a_i",
             title=f"{task}, {seeds} seeds",

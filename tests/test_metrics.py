@@ -259,7 +259,7 @@ class TestPlots:
             plot_trajectories(
                 {"mtc": np.zeros((10, 2))}, {"sac": np.zeros((10, 1))}, tmp_path / "t.png"
             )
-        with pytest.raises(ValueError, match=r"has 2 levels but levels has shape \(3,\)"):
+        with pytest.raises(ValueError, match=r"has 2 points but x has shape \(3,\)"):
             plot_robustness_curves([0.1, 0.2, 0.3], {"mtc": np.ones((4, 2))}, tmp_path / "r.png")
         with pytest.raises(ValueError, match="must contain its point estimate"):
             plot_interval_estimates({"mtc": IntervalEstimate(0.5, 0.6, 0.9)}, tmp_path / "i.png")

@@ -12,6 +12,7 @@ from torchrl_mtc.metrics.compressibility import (
 )
 from torchrl_mtc.metrics.plots import (
     plot_frame_strips,
+    plot_interval_curves,
     plot_interval_estimates,
     plot_learning_curves,
     plot_normalised_sizes,
@@ -41,6 +42,7 @@ __all__ = [
     "normalise_by_largest",
     "performance_profiles",
     "plot_frame_strips",
+    "plot_interval_curves",
     "plot_interval_estimates",
     "plot_learning_curves",
     "plot_normalised_sizes",

@@ -24,6 +24,7 @@ from torchrl_mtc.metrics.statistics import (
 
 __all__ = [
     "plot_frame_strips",
+    "plot_interval_curves",
     "plot_interval_estimates",
     "plot_learning_curves",
     "plot_normalised_sizes",
@@ -111,23 +112,42 @@ def plot_trajectories(
     return _save(figure, path)
 
 
-def _plot_bands(
-    x: np.ndarray,
+def plot_interval_curves(
+    x: ArrayLike,
     scores: Mapping[str, ArrayLike],
     path: str | os.PathLike,
-    confidence: float,
-    xlabel: str,
-    ylabel: str,
-    title: str | None,
-    x_name: str,
-    marker: str | None,
+    confidence: float = 0.9,
+    xlabel: str = "x",
+    ylabel: str = "score",
+    title: str | None = None,
+    marker: str | None = "o",
 ) -> Path:
-    """One line per method, the mean over seeds, with its Student-t band."""
+    """One line per method against ``x``: the mean over seeds, with its Student-t band.
+
+    Args:
+        x: ``[num_points]`` positions (noise levels, frames, prediction horizons, ...).
+        scores: ``{method: [num_seeds, num_points]}``.
+        path: the PNG file to write.
+        confidence: coverage of the bands
+            (:func:`~torchrl_mtc.metrics.mean_confidence_interval`).
+        xlabel, ylabel, title: axis labels and figure title.
+        marker: matplotlib marker of the points (``None``: a plain line).
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Examples:
+        >>> import tempfile, os
+        >>> out = os.path.join(tempfile.mkdtemp(), "nll.png")
+        >>> plot_interval_curves([3, 5], {"mtc": [[1.0, 1.5], [1.2, 1.4]]}, out, xlabel="t").exists()
+        True
+    """
+    x = to_numpy(x).astype(np.float64)
     arrays = as_score_dict(scores, "scores")
     for method, array in arrays.items():
         if x.ndim != 1 or array.shape[1] != x.size:
             raise ValueError(
-                f"scores[{method!r}] has {array.shape[1]} {x_name} but {x_name} has shape {x.shape}."
+                f"scores[{method!r}] has {array.shape[1]} points but x has shape {x.shape}."
             )
     figure, (axis,) = _figure(5.0, 3.5)
     for method, array in arrays.items():
@@ -176,8 +196,7 @@ def plot_robustness_curves(
         >>> plot_robustness_curves([0.0, 0.1], scores, out).exists()
         True
     """
-    levels = to_numpy(levels).astype(np.float64)
-    return _plot_bands(levels, scores, path, confidence, xlabel, ylabel, title, "levels", "o")
+    return plot_interval_curves(levels, scores, path, confidence, xlabel, ylabel, title)
 
 
 def plot_learning_curves(
@@ -208,8 +227,7 @@ def plot_learning_curves(
         >>> plot_learning_curves([10_000, 20_000], returns, out).exists()
         True
     """
-    frames = to_numpy(frames).astype(np.float64)
-    return _plot_bands(frames, returns, path, confidence, "frames", ylabel, title, "frames", None)
+    return plot_interval_curves(frames, returns, path, confidence, "frames", ylabel, title, marker=None)
 
 
 def plot_frame_strips(
