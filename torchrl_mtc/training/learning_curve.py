@@ -62,15 +62,17 @@ def plot_learning_curve(
             lower.set_ylabel("bound C (nats)")
         lower.set_xlabel("environment frames")
         lower.grid(alpha=0.3)
-        multipliers = lower.twinx()
+        # Without a bound the multipliers take the panel's own axis, not an empty one beside it.
+        multipliers = lower.twinx() if has_bound else lower
         for column, color in (("alpha", "tab:red"), ("beta", "tab:orange")):
             frames, values = _series(rows, column)
             if frames and all(v > 0 for v in values):
                 multipliers.plot(frames, values, "--", color=color, label=column)
         multipliers.set_yscale("log")
-        multipliers.set_ylabel("alpha (TC), beta (entropy)")
-        handles = [*lower.get_legend_handles_labels()[0], *multipliers.get_legend_handles_labels()[0]]
-        labels = [*lower.get_legend_handles_labels()[1], *multipliers.get_legend_handles_labels()[1]]
+        multipliers.set_ylabel("alpha (TC), beta (entropy)" if has_bound else "beta (entropy)")
+        axes = (lower, multipliers) if has_bound else (lower,)
+        handles = [handle for each in axes for handle in each.get_legend_handles_labels()[0]]
+        labels = [label for each in axes for label in each.get_legend_handles_labels()[1]]
         lower.legend(handles, labels, loc="upper left", fontsize=8)
     png_path = Path(png_path)
     figure.savefig(png_path, dpi=110)
