@@ -227,7 +227,7 @@ def plot_learning_curves(
         >>> plot_learning_curves([10_000, 20_000], returns, out).exists()
         True
     """
-    return plot_interval_curves(frames, returns, path, confidence, "frames", ylabel, title, marker=None)
+    return plot_interval_curves(frames, returns, path, confidence, "frames", ylabel, title)
 
 
 def plot_frame_strips(

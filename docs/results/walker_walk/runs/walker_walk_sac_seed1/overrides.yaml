@@ -1,0 +1,9 @@
+- algo=sac
+- env=dmc/walker_walk
+- network=small
+- precision=bf16
+- seed=1
+- collector.total_frames=50000
+- replay.capacity=100000
+- eval.interval_frames=10000
+- checkpoint.interval_frames=5000
