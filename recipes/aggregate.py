@@ -63,6 +63,9 @@ def in_paper_order(methods) -> list[str]:
     return sorted(methods, key=lambda name: (rank.get(name, len(rank)), name))
 
 
+#: Time steps of each run's episode.mp4 shown side by side (3.5 s of walker, at 40 steps a second).
+FRAME_STEPS = (0, 20, 40, 60, 80, 100, 120, 140)
+
 # (task, method) -> seed -> samples of that run
 Cells = Mapping[tuple[str, str], Mapping[int, Sequence[float]]]
 
@@ -179,7 +182,7 @@ def score_grid(cells: Cells) -> tuple[list[str], dict[str, np.ndarray], list[int
 
 
 def write_results_table(
-    runs: Sequence[Run], out: Path, confidence: float
+    runs: Sequence[Run], out: Path, confidence: float, frames: Mapping[tuple[str, str], str]
 ) -> tuple[list[str], dict[str, np.ndarray]]:
     """``final_returns.csv`` (one row per run) and ``results_table.md`` / ``.csv`` (Table 1)."""
     _write_csv(
@@ -212,7 +215,6 @@ def write_results_table(
         results_table_markdown(scores, tasks, confidence=confidence)
     )
     rows = _interval_rows(scores, tasks, confidence, "seeds", len(seeds))
-    frames = _frames_of(runs)
     for row in rows:
         row["frames"] = frames[row["task"], row["method"]]
     _write_csv(out / "results_table.csv", rows, ("task", "method", "mean", "ci", "seeds", "frames"))
@@ -451,7 +453,11 @@ def write_learning_curves(runs: Sequence[Run], out: Path, confidence: float) -> 
 
 
 def write_paper_comparison(
-    runs: Sequence[Run], scores: Mapping[str, np.ndarray], tasks: Sequence[str], paper: Path, out: Path,
+    scores: Mapping[str, np.ndarray],
+    tasks: Sequence[str],
+    frames: Mapping[tuple[str, str], str],
+    paper: Path,
+    out: Path,
     confidence: float,
 ) -> None:
     """These runs' final returns beside the paper's (``paper_comparison.md``/``.csv``).
@@ -463,28 +469,24 @@ def write_paper_comparison(
     missing = {"task", "method", "mean", "ci", "seeds", "steps"} - set(next(iter(reference.values()), {}))
     if not reference or missing:
         raise ValueError(f"{paper} needs the columns task, method, mean, ci, seeds, steps; missing {sorted(missing)}.")
-    frames = _frames_of(runs)
-    rows, lines = [], [
+    seeds = next(iter(scores.values())).shape[0]
+    rows = _interval_rows(scores, tasks, confidence, "seeds", seeds)
+    lines = [
         "| Task | Method | this run: mean ± CI | frames | seeds | paper: mean ± CI | steps | seeds |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for j, task in enumerate(tasks):
-        for method, array in scores.items():
-            mean, ci = mean_confidence_interval(array[:, j], confidence)
-            theirs = reference.get((task, method))
-            row = {
-                "task": task, "method": method, "mean": float(mean), "ci": float(ci),
-                "frames": frames[task, method], "seeds": array.shape[0],
-                "paper_mean": theirs["mean"] if theirs else "", "paper_ci": theirs["ci"] if theirs else "",
-                "paper_steps": theirs["steps"] if theirs else "", "paper_seeds": theirs["seeds"] if theirs else "",
-            }
-            rows.append(row)
-            paper_cell = f"{float(theirs['mean']):.0f} ± {float(theirs['ci']):.0f}" if theirs else "-"
-            lines.append(
-                f"| {task} | {method} | {float(mean):.1f} ± {float(ci):.1f} | {row['frames']} | {row['seeds']} | "
-                f"{paper_cell} | {row['paper_steps'] or '-'} | {row['paper_seeds'] or '-'} |"
-            )
-    _write_csv(out / "paper_comparison.csv", rows, tuple(rows[0]) if rows else ("task",))
+    for row in rows:
+        theirs = reference.get((row["task"], row["method"]), {})
+        row["frames"] = frames[row["task"], row["method"]]
+        for key in ("mean", "ci", "steps", "seeds"):
+            row[f"paper_{key}"] = theirs.get(key, "")
+        paper_cell = f"{float(theirs['mean']):.0f} ± {float(theirs['ci']):.0f}" if theirs else "-"
+        lines.append(
+            f"| {row['task']} | {row['method']} | {row['mean']:.1f} ± {row['ci']:.1f} | {row['frames']} | "
+            f"{seeds} | {paper_cell} | {theirs.get('steps', '-')} | {theirs.get('seeds', '-')} |"
+        )
+    columns = ("task", "method", "mean", "ci", "seeds", "frames", "paper_mean", "paper_ci", "paper_steps", "paper_seeds")
+    _write_csv(out / "paper_comparison.csv", rows, columns)
     (out / "paper_comparison.md").write_text("\n".join(lines) + "\n")
 
 
@@ -527,7 +529,7 @@ def aggregate(
     confidence: float = 0.9,
     reps: int = 50_000,
     paper: Path | None = None,
-    frame_steps: Sequence[int] = (0, 20, 40, 60, 80, 100, 120, 140),
+    frame_steps: Sequence[int] = FRAME_STEPS,
     trajectory_steps: int = 250,
     frames: int | None = None,
 ) -> Path:
@@ -548,11 +550,12 @@ def aggregate(
         )
     out = out or root / "aggregate"
     out.mkdir(parents=True, exist_ok=True)
-    tasks, scores = write_results_table(runs, out, confidence)
+    final_frames = _frames_of(runs)
+    tasks, scores = write_results_table(runs, out, confidence, final_frames)
     if scores:
         write_rliable(scores, tasks, out, reps)
         if paper is not None:
-            write_paper_comparison(runs, scores, tasks, paper, out, confidence)
+            write_paper_comparison(scores, tasks, final_frames, paper, out, confidence)
     write_learning_curves(runs, out, confidence)
     if frames is not None:
         print(f"at {frames} frames: robustness, compressibility and videos left out", file=sys.stderr)
@@ -582,7 +585,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         help="a CSV of published scores (task, method, mean, ci, seeds, steps) to set beside these",
     )
     parser.add_argument(
-        "--frame-steps", type=int, nargs="+", default=[0, 20, 40, 60, 80, 100, 120, 140],
+        "--frame-steps", type=int, nargs="+", default=list(FRAME_STEPS),
         help="time steps of the episode.mp4 frames shown side by side",
     )
     parser.add_argument(
