@@ -115,12 +115,18 @@ def main(cfg: DictConfig) -> None:
         )
         state_columns = [f"state_{i}" for i in range(states.shape[2])]
         action_columns = [f"action_{i}" for i in range(actions.shape[2])]
+        first_trajectory = [
+            {
+                **labels,
+                "step": t,
+                **dict(zip(state_columns, state, strict=True)),
+                **dict(zip(action_columns, action, strict=True)),
+            }
+            for t, (state, action) in enumerate(zip(states[0].tolist(), actions[0].tolist(), strict=True))
+        ]
         write_csv(
             out / "trajectory.csv",
-            [
-                {**labels, "step": t, **dict(zip(state_columns, state, strict=True)), **dict(zip(action_columns, action, strict=True))}
-                for t, (state, action) in enumerate(zip(states[0].tolist(), actions[0].tolist(), strict=True))
-            ],
+            first_trajectory,
             ("task", "method", "seed", "step", *state_columns, *action_columns),
         )
         plot_trajectories(
