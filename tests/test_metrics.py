@@ -15,7 +15,10 @@ from torchrl_mtc.metrics import (
     normalise_by_best_mean,
     normalise_by_largest,
     performance_profiles,
+    plot_frame_strips,
+    plot_interval_curves,
     plot_interval_estimates,
+    plot_learning_curves,
     plot_normalised_sizes,
     plot_performance_profiles,
     plot_robustness_curves,
@@ -243,6 +246,14 @@ class TestPlots:
                 tmp_path / "nested" / "iqm.png",
             ),
             plot_performance_profiles(profiles, tmp_path / "profiles.png"),
+            plot_learning_curves([10_000, 20_000, 30_000, 40_000], scores, tmp_path / "curves.png"),
+            plot_interval_curves([3, 5, 8, 10], scores, tmp_path / "nll.png", xlabel="t"),
+            plot_frame_strips(
+                {"mtc": rng.integers(0, 255, (3, 24, 32, 3), dtype=np.uint8),
+                 "sac": np.zeros((3, 24, 32, 3), np.uint8)},
+                tmp_path / "frames.png",
+                steps=[0, 20, 40],
+            ),
         ]
         for path in paths:
             self._assert_png(path)
@@ -263,4 +274,11 @@ class TestPlots:
             plot_robustness_curves([0.1, 0.2, 0.3], {"mtc": np.ones((4, 2))}, tmp_path / "r.png")
         with pytest.raises(ValueError, match="must contain its point estimate"):
             plot_interval_estimates({"mtc": IntervalEstimate(0.5, 0.6, 0.9)}, tmp_path / "i.png")
+        frames = np.zeros((2, 8, 8, 3), np.uint8)
+        with pytest.raises(ValueError, match=r"the same number of frames, got \{'mtc': 2, 'sac': 1\}"):
+            plot_frame_strips({"mtc": frames, "sac": frames[:1]}, tmp_path / "f.png")
+        with pytest.raises(ValueError, match="got 3 steps for 2 frames per method"):
+            plot_frame_strips({"mtc": frames}, tmp_path / "f.png", steps=[0, 1, 2])
+        with pytest.raises(ValueError, match=r"has shape \(2, 8, 8\); expected \[n, height, width, 3\]"):
+            plot_frame_strips({"mtc": frames[..., 0]}, tmp_path / "f.png")
         assert not list(tmp_path.iterdir())
