@@ -1,33 +1,31 @@
-"""Update cost of MTCLoss against TorchRL's SACLoss per trained transition, in one process.
+"""Update cost of the recipe's MTC update against TorchRL's SACLoss with stock Adam, in one process.
 
-For each network size it times full updates (every loss key, one backward, one Adam step per
-parameter group, a soft update of the target critic) that train ``--batch`` transitions each:
+Every step is a full update as ``recipes/mtc_sac.py`` runs it: ``UpdateStep`` over the loss,
+the optimizers ``make_optimizers`` builds (one fused Adam per loss key), a soft target update
+every second call. Each trains ``--batch`` transitions:
 
-* ``sac``: TorchRL's ``SACLoss`` on ``--batch`` transitions, on the same actor and critic;
-* ``mtc``: ``MTCLoss`` on ``--batch`` slices of ``H`` steps, one trained transition each;
-* ``mtc K``: ``MTCLoss(trained_positions=K)`` on ``--batch / K`` slices of ``H + K - 1`` steps,
-  K trained transitions each;
-* ``extras``: the isolated forward+backward of what ``mtc`` adds to SAC: the encoder on the
-  ``B * (H + 1)`` observations and both history predictors on ``[B, H]``;
+* ``mtcK bf16``: ``MTCLoss(trained_positions=K, precision="bf16")`` on ``--batch / K`` slices of
+  ``H + K - 1`` steps (the quick start's and the reports' settings);
+* ``mtcK fp32``: the same in float32;
+* ``mtc fp32``: the paper's estimator, K = 1, ``--batch`` slices of ``H`` steps;
+* ``sac bf16`` / ``sac fp32``: TorchRL's ``SACLoss`` on the same actor and critic through the
+  recipe's path (fused Adam; bf16: the forward under ``torch.autocast``);
+* ``stock sac fp32``: the baseline of the targets: ``SACLoss`` with stock ``torch.optim.Adam``
+  (unfused, one per loss key), float32.
 
-each in float32 and under bfloat16 autocast (``MTCLoss(precision="bf16")``; ``SACLoss``'s
-forward inside ``torch.autocast``, where its vmapped critics get their stacked weights cast at
-every operation, which ``MTCLoss`` avoids by casting them once per call). The steps take turns so that load hits all alike, and it
-prints ratios of the median cost per trained transition:
+The steps take turns so that load hits all alike; ratios of the median seconds per trained
+transition are printed with the targets of the speed work:
 
-* ``mtc/sac``: ``mtc`` against ``sac``, both float32;
-* ``mtc/(sac+extras)``: 1.0 means ``mtc`` costs exactly SAC plus its extra networks;
-* ``fp32/bf16 mtc``, ``fp32/bf16 mtcK``, ``fp32/bf16 sac``: the speed-up of bfloat16;
-* ``mtcK/sac fp32`` and ``mtcK/sac bf16``: ``mtc K`` against ``sac`` at the same precision.
+* ``mtcK bf16 / stock sac fp32`` at 256 x 2: <= 1.4;
+* ``mtcK / sac`` at the same precision at 1024 x 2: <= 1.2.
 
-    python benchmarks/update_speed.py --iterations 10 --threads 1
+    python benchmarks/update_speed.py --iterations 20
     python benchmarks/update_speed.py --sizes 256 --trained-positions 4
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import statistics
 import time
 from collections.abc import Callable
@@ -35,15 +33,14 @@ from collections.abc import Callable
 import torch
 from tensordict import TensorDict
 from torchrl.data import Bounded
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import LossModule, SoftUpdate
 
-from torchrl_mtc.modules import MTCNetworks, make_mtc_networks
-from torchrl_mtc.objectives import MTCLoss, loss_parameter_groups, make_loss
-from torchrl_mtc.objectives.mtc import gaussian_log_prob
+from torchrl_mtc.modules import make_mtc_networks
+from torchrl_mtc.objectives import loss_parameter_groups, make_loss
+from torchrl_mtc.training import UpdateStep, make_optimizers
 
 OBS_DIM, ACTION_DIM = 24, 6  # walker_walk
-SAC_KEYS = ("loss_qvalue", "loss_actor", "loss_alpha")
+TARGETS = {"mtcK bf16 / stock sac fp32": (256, 1.4), "mtcK / sac": (1024, 1.2)}
 
 
 def _batch(batch: int, steps: int) -> TensorDict:
@@ -64,52 +61,16 @@ def _batch(batch: int, steps: int) -> TensorDict:
     )
 
 
-def _updater(
-    loss: LossModule, keys: tuple[str, ...], autocast: bool = False
-) -> Callable[[TensorDict], None]:
-    """One full update of ``loss``; ``autocast`` runs its forward under bfloat16 autocast."""
-    groups = loss_parameter_groups(loss)
-    optimizers = [torch.optim.Adam(params, lr=1e-4) for params in groups.values() if params]
-    target_update = SoftUpdate(loss, tau=0.01)
-
-    def update(batch: TensorDict) -> None:
-        context = (
-            torch.autocast("cpu", dtype=torch.bfloat16) if autocast else contextlib.nullcontext()
-        )
-        with context:
-            out = loss(batch)
-        total = sum(out[key] for key in keys)
-        for optimizer in optimizers:
-            optimizer.zero_grad(set_to_none=True)
-        total.backward()
-        for optimizer in optimizers:
-            optimizer.step()
-        target_update.step()
-
-    return update
-
-
-def _extras(networks: MTCNetworks, data: TensorDict) -> Callable[[], None]:
-    """Forward+backward of the encoder on every observation of ``data`` and of both predictors."""
-    encoder, q_eta, q_chi = networks.encoder, networks.dynamics_predictor, networks.action_predictor
-    batch, steps = data.batch_size
-    observations = torch.cat([data["observation"], data["next", "observation"][:, -1:]], 1)
-    last = torch.full((batch,), steps - 1)
-
-    def extras() -> None:
-        with set_exploration_type(ExplorationType.RANDOM):
-            _, _, z = encoder.encode(observations)
-        total = z.sum()
-        for predictor, target in ((q_eta, z[:, -1]), (q_chi, data["action"][:, -1])):
-            loc, scale = predictor.predict(z[:, :steps], data["action"], last)
-            total = total + gaussian_log_prob(target, loc, scale).sum()
-        total.backward()
-
-    return extras
+def _recipe_update(
+    loss: LossModule, *, fused: bool = True, autocast: torch.dtype | None = None
+) -> UpdateStep:
+    """The recipe's update of ``loss``: ``UpdateStep`` with ``make_optimizers``'s Adams."""
+    optimizers = make_optimizers(loss_parameter_groups(loss), lr=1e-4, alpha_lr=1e-4, fused=fused)
+    return UpdateStep(loss, optimizers, SoftUpdate(loss, tau=0.01), 2, autocast=autocast)
 
 
 def _time_interleaved(
-    steps: dict[str, Callable[[], None]], iterations: int, warmup: int = 3
+    steps: dict[str, Callable[[], object]], iterations: int, warmup: int = 3
 ) -> dict[str, float]:
     """Median seconds per call of each step, the steps taking turns so that load hits all alike."""
     for _ in range(warmup):
@@ -127,37 +88,37 @@ def _time_interleaved(
 def benchmark(
     hidden: int, batch: int, history: int, trained_positions: int, iterations: int
 ) -> dict[str, float]:
-    """Median seconds per trained transition of each update, keyed ``"<loss> <precision>"``."""
+    """Median seconds per trained transition of each update."""
     torch.manual_seed(0)
     spec = Bounded(-1.0, 1.0, shape=(ACTION_DIM,))
-    networks = make_mtc_networks(
-        OBS_DIM, spec, actor_hidden=(hidden, hidden), critic_hidden=(hidden, hidden)
-    )
+
+    def networks():
+        return make_mtc_networks(
+            OBS_DIM, spec, actor_hidden=(hidden, hidden), critic_hidden=(hidden, hidden)
+        )
+
     slices = _batch(batch, history)
     transitions = slices[:, -1].clone()
     fast_slices = _batch(batch // trained_positions, history + trained_positions - 1)
-    steps: dict[str, Callable[[], None]] = {}
-    trained: dict[str, int] = {}
-    for precision in ("fp32", "bf16"):
-        mtc: MTCLoss = make_loss("mtc", networks, history_length=history, precision=precision)
-        fast: MTCLoss = make_loss(
-            "mtc",
-            networks,
-            history_length=history,
-            trained_positions=trained_positions,
-            precision=precision,
-        )
-        sac = make_loss("sac", networks)
-        mtc_update, fast_update = _updater(mtc, mtc.loss_keys), _updater(fast, fast.loss_keys)
-        sac_update = _updater(sac, SAC_KEYS, autocast=precision == "bf16")
-        steps[f"mtc {precision}"] = lambda update=mtc_update: update(slices)
-        steps[f"mtcK {precision}"] = lambda update=fast_update: update(fast_slices)
-        steps[f"sac {precision}"] = lambda update=sac_update: update(transitions)
-        trained[f"mtc {precision}"] = trained[f"sac {precision}"] = batch
-        trained[f"mtcK {precision}"] = fast_slices.batch_size[0] * trained_positions
-    steps["extras"] = _extras(networks, slices)
-    trained["extras"] = batch
+    fast = {"history_length": history, "trained_positions": trained_positions}
+    updates = {
+        "mtcK bf16": (
+            _recipe_update(make_loss("mtc", networks(), **fast, precision="bf16")),
+            fast_slices,
+        ),
+        "mtcK fp32": (_recipe_update(make_loss("mtc", networks(), **fast)), fast_slices),
+        "mtc fp32": (_recipe_update(make_loss("mtc", networks(), history_length=history)), slices),
+        "sac bf16": (
+            _recipe_update(make_loss("sac", networks()), autocast=torch.bfloat16),
+            transitions,
+        ),
+        "sac fp32": (_recipe_update(make_loss("sac", networks())), transitions),
+        "stock sac fp32": (_recipe_update(make_loss("sac", networks()), fused=False), transitions),
+    }
+    steps = {name: (lambda u=update, b=data: u(b)) for name, (update, data) in updates.items()}
     seconds = _time_interleaved(steps, iterations)
+    trained = {name: data.batch_size[0] * (trained_positions if name.startswith("mtcK") else 1)
+               for name, (_, data) in updates.items()}
     return {name: value / trained[name] for name, value in seconds.items()}
 
 
@@ -166,14 +127,14 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument(
-        "--sizes", type=int, nargs="+", default=[1024, 256], help="actor/critic hidden width"
+        "--sizes", type=int, nargs="+", default=[256, 1024], help="actor/critic hidden width"
     )
     parser.add_argument("--batch", type=int, default=256, help="trained transitions per update")
     parser.add_argument("--history", type=int, default=8, help="H, history_length")
     parser.add_argument(
         "--trained-positions", type=int, default=8, help="K of the fast MTC settings"
     )
-    parser.add_argument("--iterations", type=int, default=10)
+    parser.add_argument("--iterations", type=int, default=20)
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     args = parser.parse_args()
     batch, history, positions = args.batch, args.history, args.trained_positions
@@ -185,34 +146,35 @@ def main() -> None:
         f"{batch // positions} slices of {history + positions - 1} steps) "
         f"torch threads={torch.get_num_threads()} iterations={args.iterations}"
     )
-    columns = (
-        "mtc/sac",
-        "mtc/(sac+extras)",
-        "fp32/bf16 mtc",
-        "fp32/bf16 mtcK",
-        "fp32/bf16 sac",
-        "mtcK/sac fp32",
-        "mtcK/sac bf16",
-    )
-    print(f"{'hidden':>8} " + " ".join(f"{name:>{max(len(name), 8)}}" for name in columns))
+    columns = {
+        "mtcK bf16 / stock sac fp32": lambda t: t["mtcK bf16"] / t["stock sac fp32"],
+        "mtcK / sac bf16": lambda t: t["mtcK bf16"] / t["sac bf16"],
+        "mtcK / sac fp32": lambda t: t["mtcK fp32"] / t["sac fp32"],
+        "mtc / sac fp32": lambda t: t["mtc fp32"] / t["sac fp32"],
+        "stock / fused sac fp32": lambda t: t["stock sac fp32"] / t["sac fp32"],
+        "fp32 / bf16 mtcK": lambda t: t["mtcK fp32"] / t["mtcK bf16"],
+    }
+    print(f"{'hidden':>8} " + " ".join(f"{name:>{len(name)}}" for name in columns))
+    verdicts = []
     for hidden in args.sizes:
         t = benchmark(hidden, batch, history, positions, args.iterations)
-        ratios = (
-            t["mtc fp32"] / t["sac fp32"],
-            t["mtc fp32"] / (t["sac fp32"] + t["extras"]),
-            t["mtc fp32"] / t["mtc bf16"],
-            t["mtcK fp32"] / t["mtcK bf16"],
-            t["sac fp32"] / t["sac bf16"],
-            t["mtcK fp32"] / t["sac fp32"],
-            t["mtcK bf16"] / t["sac bf16"],
-        )
-        print(
-            f"{hidden:>8} "
-            + " ".join(
-                f"{value:>{max(len(name), 8)}.2f}"
-                for name, value in zip(columns, ratios, strict=True)
+        ratios = {name: ratio(t) for name, ratio in columns.items()}
+        print(f"{hidden:>8} " + " ".join(f"{ratios[name]:>{len(name)}.2f}" for name in columns))
+        for target, (size, limit) in TARGETS.items():
+            if size != hidden:
+                continue
+            measured = (
+                [ratios[target]]
+                if target in ratios
+                else [ratios[f"{target} bf16"], ratios[f"{target} fp32"]]
             )
-        )
+            met = all(value <= limit for value in measured)
+            figures = " / ".join(f"{value:.2f}" for value in measured)
+            verdicts.append(
+                f"target {target} <= {limit} at {hidden} x 2: {figures} "
+                f"({'met' if met else 'NOT met'})"
+            )
+    print("\n".join(verdicts))
 
 
 if __name__ == "__main__":

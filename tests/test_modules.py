@@ -74,6 +74,12 @@ def test_history_predictor_is_causal():
     loc_at, scale_at = predictor(inputs, index)
     assert torch.allclose(loc_at, loc[torch.arange(4), index], atol=1e-6)
     assert torch.allclose(scale_at, scale[torch.arange(4), index], atol=1e-6)
+    several = torch.tensor([[0, 5], [2, 3], [5, 5], [1, 4]])
+    loc_at, scale_at = predictor(inputs, several)
+    assert loc_at.shape == (4, 2, 3)
+    rows = torch.arange(4).unsqueeze(-1)
+    assert torch.allclose(loc_at, loc[rows, several], atol=1e-6)
+    assert torch.allclose(scale_at, scale[rows, several], atol=1e-6)
 
 
 def test_action_predictor_sees_only_previous_actions():

@@ -206,3 +206,40 @@ def test_a_full_disk_fails_clearly_and_the_run_resumes_once_there_is_room(small_
     progress.frames = 200
     resumed.save(progress)
     assert _Run(small_disk).restore().frames == 200
+
+
+def _step_optimizers(run, seed):
+    torch.manual_seed(seed)
+    for optimizer in run.optimizers.values():
+        for group in optimizer.param_groups:
+            for param in group["params"]:
+                param.grad = torch.randn_like(param)
+        optimizer.step()
+
+
+def test_a_checkpoint_of_unfused_adams_resumes_into_fused_ones(tmp_path):
+    # Checkpoints written before the optimizers were fused hold stock Adam states per loss key.
+    old = _Run(tmp_path)
+    old.optimizers = make_optimizers(old.loss.parameter_groups(), 1e-3, fused=False)
+    _step_optimizers(old, seed=0)
+    old.replay.extend(_transitions(10))
+    old.save(Progress(frames=10, updates=1))
+    resumed = _Run(tmp_path)
+    assert resumed.restore().updates == 1
+    (tmp_path / "twin").mkdir()
+    twin = _Run(tmp_path / "twin")
+    twin.loss.load_state_dict(old.loss.state_dict())
+    twin.optimizers = make_optimizers(twin.loss.parameter_groups(), 1e-3, fused=False)
+    for key, optimizer in twin.optimizers.items():
+        optimizer.load_state_dict(old.optimizers[key].state_dict())
+    for key, optimizer in resumed.optimizers.items():
+        assert optimizer.param_groups[0]["fused"] is True, key
+        assert optimizer.param_groups[0]["lr"] == old.optimizers[key].param_groups[0]["lr"]
+        first = next(iter(optimizer.state.values()))
+        assert first["step"].item() == 1.0
+    _step_optimizers(resumed, seed=1)
+    _step_optimizers(twin, seed=1)
+    for (name, value), twin_value in zip(
+        resumed.loss.state_dict().items(), twin.loss.state_dict().values(), strict=True
+    ):
+        torch.testing.assert_close(value, twin_value, rtol=1e-5, atol=1e-6, msg=name)

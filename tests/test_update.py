@@ -1,13 +1,14 @@
 """UpdateStep: one update of loss, optimizers and target, eager or compiled whole."""
 
 import copy
+import warnings
 
 import pytest
 import torch
 from torchrl.objectives import SoftUpdate
 
 from tests._factories import slice_batch, small_loss
-from torchrl_mtc.training import UpdateStep, use_compilable_lstms
+from torchrl_mtc.training import UpdateStep, cpu_has_native_bf16, use_compilable_lstms
 
 
 def _optimizers(loss):
@@ -49,6 +50,26 @@ def test_cudagraphs_need_cuda():
     loss = small_loss()
     with pytest.raises(ValueError, match="cudagraphs=True needs CUDA"):
         UpdateStep(loss, _optimizers(loss), SoftUpdate(loss, tau=0.5), cudagraphs=True)
+
+
+def test_compile_on_a_cpu_warns_that_it_is_slower():
+    loss = small_loss()
+    with pytest.warns(UserWarning, match="compile=True on a CPU: the compiled update measured slower"):
+        UpdateStep(loss, _optimizers(loss), SoftUpdate(loss, tau=0.5), compile=True)
+
+
+def _precision_warnings(loss, autocast=None):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        UpdateStep(loss, _optimizers(loss), SoftUpdate(loss, tau=0.5), autocast=autocast)
+    return [w for w in caught if "bfloat16 on a CPU without AMX" in str(w.message)]
+
+
+def test_bf16_warns_exactly_where_this_cpu_emulates_it():
+    expected = 0 if cpu_has_native_bf16() else 1
+    assert len(_precision_warnings(small_loss(precision="bf16"))) == expected
+    assert len(_precision_warnings(small_loss(), autocast=torch.bfloat16)) == expected
+    assert _precision_warnings(small_loss()) == []
 
 
 @pytest.mark.slow

@@ -33,8 +33,9 @@ class HistoryGaussianPredictor(nn.Module):
     """LSTM over a ``[*, T, input_dim]`` sequence, then MLP -> LayerNorm -> Gaussian(loc, scale).
 
     ``forward(inputs, index=None)`` returns the prediction after every step (``[*, T, d]``), or
-    only after step ``index`` (``[*, d]``, one index per sequence) when ``index`` is given, which
-    skips the MLP on the positions that are not needed.
+    only after the steps ``index`` names: one step per sequence (``index: [*]`` gives ``[*, d]``)
+    or K of them (``index: [*, K]`` gives ``[*, K, d]``). The MLP then runs on those positions
+    only: MTC with K trained transitions per slice of T steps needs K of the T predictions.
     """
 
     def __init__(
@@ -68,9 +69,9 @@ class HistoryGaussianPredictor(nn.Module):
         batch_shape, steps = inputs.shape[:-2], inputs.shape[-2]
         hidden, _ = self.lstm(inputs.reshape(-1, steps, inputs.shape[-1]))
         if index is not None:
-            flat_index = index.reshape(-1)
-            hidden = hidden[torch.arange(hidden.shape[0], device=hidden.device), flat_index]
-            out_shape = batch_shape
+            rows = torch.arange(hidden.shape[0], device=hidden.device).unsqueeze(-1)
+            hidden = hidden[rows, index.reshape(hidden.shape[0], -1)]
+            out_shape = index.shape
         else:
             out_shape = (*batch_shape, steps)
         loc, raw_log_std = self.norm(self.head(hidden)).chunk(2, dim=-1)

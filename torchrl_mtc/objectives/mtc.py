@@ -525,12 +525,15 @@ class MTCLoss(TwinCriticMixin, LossModule):
 
         samples = self._encode(tensordict, transition, steps)
         bound = self._bound(tensordict, transition, samples, steps, alpha)
+        critic_params = self._critic_params(self.qvalue_network_params)
         loss_qvalue, critic = self._critic_loss(
-            transition, samples, bound, not_terminated, alpha, beta
+            transition, samples, bound, not_terminated, alpha, beta, critic_params
         )
         losses = {
             "loss_qvalue": loss_qvalue,
-            "loss_actor": self._actor_loss(transition, samples, bound, not_terminated, alpha, beta),
+            "loss_actor": self._actor_loss(
+                transition, samples, bound, not_terminated, alpha, beta, critic_params.detach()
+            ),
             "loss_predictor": -(bound.log_q_eta + bound.log_q_chi),
             "loss_tc_alpha": self._tc_alpha_loss(bound),
             "loss_entropy": self._entropy_loss(samples),
@@ -790,32 +793,30 @@ class MTCLoss(TwinCriticMixin, LossModule):
         """The predictor's ``(loc, scale)`` after each trained step, ``[B, K, d]`` in float32.
 
         One LSTM pass over the ``[B, T]`` slice: the output after step t has read steps 1..t
-        and nothing after. With K = 1 the head runs on that output only, otherwise on every
-        step and the K trained ones are gathered.
+        and nothing after. The head runs on the K trained steps' outputs only.
         """
         with self._autocast():
-            if self.trained_positions == 1:
-                loc, scale = predictor.predict(z_history, actions, steps.squeeze(-1))
-                loc, scale = loc.unsqueeze(-2), scale.unsqueeze(-2)
-            else:
-                loc, scale = predictor.predict(z_history, actions)
-                index = steps.unsqueeze(-1).expand(-1, -1, loc.shape[-1])
-                loc, scale = loc.gather(1, index), scale.gather(1, index)
+            loc, scale = predictor.predict(z_history, actions, steps)
         return _float32(loc), _float32(scale)
+
+    def _critic_params(self, params: TensorDictBase) -> TensorDictBase:
+        """The stacked critic parameters in the precision of the critic's forward.
+
+        With ``precision="bf16"`` they are cast to bfloat16 here, once per update for the online
+        critic (its critic and actor terms share the cast): under ``vmap`` autocast would cast
+        them again at every operation of the batching rules, in the forward and in the backward.
+        """
+        if self.precision == "bf16":
+            return params.apply(lambda param: param.to(torch.bfloat16))
+        return params
 
     def _q_values(
         self, observations: TensorDictBase, action: Tensor, params: TensorDictBase
     ) -> Tensor:
-        """``[num_qvalue_nets, B, K]`` Q-values of ``action`` with each critic's ``params``.
-
-        With ``precision="bf16"`` the stacked parameters are cast to bfloat16 once per call:
-        under ``vmap`` autocast would cast them again at every operation of the batching rules,
-        in the forward and in the backward.
-        """
+        """``[num_qvalue_nets, B, K]`` Q-values of ``action`` with each critic's ``params``
+        (from :meth:`_critic_params`), in float32."""
         inputs = observations.clone(False)
         inputs.set(self.tensor_keys.action, action)
-        if self.precision == "bf16":
-            params = params.apply(lambda param: param.to(torch.bfloat16))
         with self._autocast():
             values = self._vmap_qvalue(inputs, params).get(self.tensor_keys.state_action_value)
         return _float32(values).squeeze(-1)
@@ -828,6 +829,7 @@ class MTCLoss(TwinCriticMixin, LossModule):
         not_terminated: Tensor,
         alpha: Tensor,
         beta: Tensor,
+        critic_params: TensorDictBase,
     ) -> tuple[Tensor, dict[str, Tensor]]:
         r"""Soft Bellman regression on the regularised reward, ``[B, K]``.
 
@@ -842,14 +844,14 @@ class MTCLoss(TwinCriticMixin, LossModule):
             next_q_target = self._q_values(
                 transition.get("next").select(*self._observation_keys),
                 samples.next_action.detach(),
-                self.target_qvalue_network_params,
+                self._critic_params(self.target_qvalue_network_params),
             )
             next_value = (next_q_target - beta * samples.next_log_prob.detach()).min(0).values
             q_target = reward + alpha * bound.value + self.gamma * not_terminated * next_value
         q_value = self._q_values(
             transition.select(*self._observation_keys),
             transition.get(self.tensor_keys.action),
-            self.qvalue_network_params,
+            critic_params,
         )
         loss = distance_loss(
             q_value, q_target.expand_as(q_value), loss_function=self.loss_function
@@ -864,6 +866,7 @@ class MTCLoss(TwinCriticMixin, LossModule):
         not_terminated: Tensor,
         alpha: Tensor,
         beta: Tensor,
+        frozen_critic_params: TensorDictBase,
     ) -> Tensor:
         r"""The negated ``eq:actor loss``, ``[B, K]``, with the critic's parameters frozen.
 
@@ -874,7 +877,7 @@ class MTCLoss(TwinCriticMixin, LossModule):
         next_q = self._q_values(
             transition.get("next").select(*self._observation_keys),
             samples.next_action,
-            self.qvalue_network_params.detach(),
+            frozen_critic_params,
         )
         objective = (
             -beta * bound.action_log_prob

@@ -22,11 +22,12 @@ from torchrl_mtc.training.run_state import (
     CHECKPOINT_FORMAT,
     METRIC_COLUMNS,
     Progress,
+    load_optimizer_state,
     loss_stats,
     restore_checkpoint,
     save_checkpoint,
 )
-from torchrl_mtc.training.update import UpdateStep, use_compilable_lstms
+from torchrl_mtc.training.update import UpdateStep, cpu_has_native_bf16, use_compilable_lstms
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -39,7 +40,9 @@ __all__ = [
     "UnreadableFileError",
     "UpdateStep",
     "actor_from_payload",
+    "cpu_has_native_bf16",
     "load_policy",
+    "load_optimizer_state",
     "loss_stats",
     "make_collector",
     "make_optimizers",

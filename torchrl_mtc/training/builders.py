@@ -40,15 +40,19 @@ def make_optimizers(
     alpha_lr: float | None = None,
     *,
     capturable: bool = False,
+    fused: bool = True,
 ) -> dict[str, torch.optim.Adam]:
     """One Adam per loss key over the parameters that key trains (``loss_parameter_groups``).
 
     ``alpha_lr`` is the learning rate of the total-correlation multiplier (``loss_tc_alpha``);
-    ``capturable`` keeps Adam's step on the device, for CUDA graphs.
+    ``capturable`` keeps Adam's step on the device, for CUDA graphs. ``fused`` steps each
+    optimizer in one kernel over all its tensors (CPU and CUDA) instead of about ten operations
+    per tensor: the same update to float rounding, and on a CPU the single largest overhead of
+    an eager MTC update (five optimizers over some forty tensors).
     """
     optimizers = {}
     for key, params in groups.items():
         if params:
             rate = alpha_lr if key == "loss_tc_alpha" and alpha_lr is not None else lr
-            optimizers[key] = torch.optim.Adam(params, lr=rate, capturable=capturable)
+            optimizers[key] = torch.optim.Adam(params, lr=rate, capturable=capturable, fused=fused)
     return optimizers

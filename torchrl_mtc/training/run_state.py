@@ -213,6 +213,34 @@ def _delete_unnamed_dumps(checkpoints: CheckpointManager) -> None:
             shutil.rmtree(dump, ignore_errors=True)
 
 
+# How an optimizer computes its step, not what it computes: these belong to the optimizer as this
+# run built it. ``Optimizer.load_state_dict`` takes every option from the saved groups, so a
+# checkpoint of an unfused Adam would silently turn a fused one back into the slow loop.
+_OPTIMIZER_IMPLEMENTATION = ("fused", "foreach", "capturable", "differentiable")
+
+
+def load_optimizer_state(optimizer: torch.optim.Optimizer, state: dict[str, Any]) -> None:
+    """``optimizer.load_state_dict(state)``, keeping the optimizer's own implementation options.
+
+    Hyperparameters (learning rates, betas) and moments come from ``state``; ``fused``,
+    ``foreach``, ``capturable`` and ``differentiable`` stay as the optimizer was built, with the
+    step counters moved to where a fused or capturable step needs them (the parameter's device,
+    float32).
+    """
+    implementation = [
+        {option: group[option] for option in _OPTIMIZER_IMPLEMENTATION if option in group}
+        for group in optimizer.param_groups
+    ]
+    optimizer.load_state_dict(state)
+    for group, options in zip(optimizer.param_groups, implementation, strict=True):
+        group.update(options)
+        if group.get("fused") or group.get("capturable"):
+            for param in group["params"]:
+                param_state = optimizer.state.get(param, {})
+                if "step" in param_state:
+                    param_state["step"] = param_state["step"].to(param.device, torch.float32)
+
+
 def restore_checkpoint(
     checkpoints: CheckpointManager,
     *,
@@ -241,7 +269,7 @@ def restore_checkpoint(
     check_config(state["config"], path)
     loss.load_state_dict(state["loss"])
     for key, optimizer in optimizers.items():
-        optimizer.load_state_dict(state["optimizers"][key])
+        load_optimizer_state(optimizer, state["optimizers"][key])
     set_rng_state(state["rng"])
     if state["replay"] is not None:
         dump = checkpoints.directory / state["replay"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 
 import torch
@@ -40,6 +41,19 @@ def use_compilable_lstms(module: nn.Module) -> int:
     return replaced
 
 
+def cpu_has_native_bf16() -> bool:
+    """Whether this CPU multiplies bfloat16 matrices in hardware (AMX tiles or AVX512-BF16).
+
+    Without either, oneDNN emulates bfloat16 with float32 arithmetic plus conversions, which
+    makes ``precision="bf16"`` slower than float32 instead of faster.
+    """
+    return torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported()
+
+
+def _uses_bf16(loss: LossModule, autocast: torch.dtype | None) -> bool:
+    return autocast == torch.bfloat16 or getattr(loss, "precision", None) == "bf16"
+
+
 class UpdateStep:
     """Computes the loss on a batch, backpropagates the sum of its ``loss_*`` keys and steps every optimizer.
 
@@ -52,6 +66,11 @@ class UpdateStep:
     runs the loss's forward under ``torch.autocast`` with that dtype, for losses without a
     precision setting of their own (TorchRL's ``SACLoss``; ``MTCLoss(precision="bf16")`` keeps
     its densities in fp32 itself).
+
+    On a CPU it warns about the two settings measured to slow an update down there:
+    ``compile=True`` (compiled MTC and SAC updates were slower than eager ones on the CPUs this
+    project runs on; compile and CUDA graphs pay on a GPU) and bfloat16 on a CPU without hardware
+    bfloat16 (:func:`cpu_has_native_bf16`), where it is emulated.
 
     Call it with a sampled batch; it returns the loss output, detached. ``calls`` counts the
     updates (set it when resuming, so that the target cadence continues).
@@ -97,6 +116,8 @@ class UpdateStep:
         self.loss_keys = [key for key in loss.out_keys if key.startswith("loss_")]
         self.autocast = autocast
         self.device_type = next(loss.parameters()).device.type
+        if self.device_type == "cpu":
+            self._warn_slow_cpu_settings(compile, _uses_bf16(loss, autocast))
         self.calls = 0
         step = self._step
         if compile:
@@ -105,6 +126,23 @@ class UpdateStep:
         if cudagraphs:
             step = CudaGraphModule(step, in_keys=[], out_keys=[], warmup=5)
         self._compiled_step = step
+
+    @staticmethod
+    def _warn_slow_cpu_settings(compile: bool, bf16: bool) -> None:
+        if compile:
+            warnings.warn(
+                "compile=True on a CPU: the compiled update measured slower than the eager one "
+                "(MTC, K = 8: 1.9x slower on an AMX CPU; SAC: 1.3x), after a warm-up of one to two "
+                "minutes; see the README's speed section. torch.compile and CUDA graphs are GPU "
+                "features here.",
+                stacklevel=3,
+            )
+        if bf16 and not cpu_has_native_bf16():
+            warnings.warn(
+                "bfloat16 on a CPU without AMX or AVX512-BF16 is emulated: an MTC update (K = 8, "
+                "256 x 2) measured 2.6x slower than in float32 on such a CPU; use precision=fp32.",
+                stacklevel=3,
+            )
 
     def _step(self, batch: TensorDictBase) -> TensorDictBase:
         with torch.autocast(self.device_type, dtype=self.autocast, enabled=self.autocast is not None):

@@ -1,0 +1,65 @@
+"""CUDA-only checks (skipped on a machine without CUDA): ``benchmarks/gpu_check.py`` runs them."""
+
+import copy
+
+import pytest
+import torch
+from torchrl.objectives import SoftUpdate
+
+from tests._factories import slice_batch, small_loss
+from tests.test_recipe import check_run_folder, run_recipe
+from torchrl_mtc.training import UpdateStep, make_optimizers
+
+pytestmark = [
+    pytest.mark.cuda,
+    pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA"),
+]
+
+
+def _update(loss, **kwargs):
+    capturable = kwargs.get("cudagraphs", False)
+    optimizers = make_optimizers(loss.parameter_groups(), 1e-3, capturable=capturable)
+    return UpdateStep(loss, optimizers, SoftUpdate(loss, tau=0.5), 2, **kwargs)
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_a_cuda_update_trains_every_parameter_on_the_gpu(precision):
+    loss = small_loss(precision=precision).cuda()
+    step = _update(loss)
+    before = {name: p.detach().clone() for name, p in loss.named_parameters()}
+    for seed in range(3):
+        out = step(slice_batch(seed=seed).cuda())
+    for key in step.loss_keys:
+        assert out[key].device.type == "cuda" and torch.isfinite(out[key]).all(), key
+    for name, param in loss.named_parameters():
+        assert not torch.equal(before[name], param), name
+    for optimizer in step.optimizers.values():
+        assert optimizer.param_groups[0]["fused"] is True
+        for state in optimizer.state.values():
+            assert state["exp_avg"].device.type == "cuda"
+
+
+def test_cuda_graphs_replay_the_eager_update():
+    eager_loss = small_loss().cuda()
+    graphed_loss = copy.deepcopy(eager_loss)
+    eager, graphed = _update(eager_loss), _update(graphed_loss, cudagraphs=True)
+    for seed in range(8):  # past CudaGraphModule's warm-up, so the last calls replay the graph
+        batch = slice_batch(seed=seed).cuda()
+        torch.manual_seed(seed)
+        expected = eager(batch.clone())
+        torch.manual_seed(seed)
+        out = graphed(batch.clone())
+        for key in eager.loss_keys:
+            torch.testing.assert_close(out[key], expected[key], rtol=1e-3, atol=1e-4, msg=key)
+    for (name, a), b in zip(eager_loss.named_parameters(), graphed_loss.parameters(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=8 * 2e-3, msg=name)
+
+
+@pytest.mark.parametrize("extra", [[], ["precision=bf16", "algo.trained_positions=2"], ["cudagraphs=true"]])
+def test_the_recipe_trains_on_cuda(tmp_path, extra):
+    run_dir = tmp_path / "run"
+    run_recipe(
+        run_dir, "device=cuda", "replay.pin_memory=true", "collector.total_frames=400",
+        "eval.interval_frames=200", "checkpoint.interval_frames=200", *extra,
+    )
+    check_run_folder(run_dir, frames=400, history=1)
