@@ -34,6 +34,7 @@ from torchrl_mtc.metrics import (
     normalise_by_best_mean,
     normalise_by_largest,
     performance_profiles,
+    plot_dual_schedules,
     plot_frame_strips,
     plot_interval_curves,
     plot_interval_estimates,
@@ -48,7 +49,8 @@ from torchrl_mtc.metrics import (
 #: The paper's column order (Table 1: MTC, RPC, RPC-Orig, LZ-SAC, SPAC, SAC; the pixel table
 #: adds CURL and SAC-AE), then the ablations; other method names follow alphabetically.
 METHOD_ORDER = (
-    "mtc", "rpc", "rpc_orig", "lz_sac", "spac", "sac", "curl", "sac_ae", "mtc_noa", "sac_encoder"
+    "mtc", "rpc", "rpc_orig", "lz_sac", "spac", "sac", "curl", "sac_ae", "mtc_noa", "sac_encoder",
+    "mtc_fast_dual", "mtc_noa_fast_dual",
 )
 
 
@@ -452,6 +454,78 @@ def write_learning_curves(runs: Sequence[Run], out: Path, confidence: float) -> 
     _write_csv(out / "learning_curves.csv", rows, ("task", "method", "frames", "mean", "ci", "seeds"))
 
 
+def write_dual(runs: Sequence[Run], out: Path, confidence: float) -> None:
+    """The total-correlation dual of every regularised run: ``dual.csv``, ``dual_rates.csv``, PNGs.
+
+    Adam moves log alpha by about its learning rate per update when the sign of its gradient
+    holds (the bound below I_p), so ``alpha_t <= alpha_init * exp(kappa * alpha_lr * t)`` with
+    ``kappa`` about 1 (at most (1 - beta1) / sqrt(1 - beta2), 3.2 with Adam's defaults, for
+    gradients that jump). ``dual_rates.csv`` gives each run's measured ``kappa``, the largest
+    ``ln(alpha_t / alpha_init) / (alpha_lr * t)`` over its logged rows, and the first frame at
+    which its bound reached I_p; ``dual.csv`` the mean bound and alpha over seeds at each logged
+    frame, with the ceiling ``alpha_init * exp(alpha_lr * t)``.
+    """
+    logs: dict[tuple[str, str], dict[int, dict[int, tuple[float, float, float]]]] = defaultdict(dict)
+    settings: dict[tuple[str, str], tuple[float, float, float]] = {}
+    rates = []
+    for run in runs:
+        config = OmegaConf.load(run.folder / "config.yaml")
+        rows = [
+            row for row in _read_csv(run.folder / "metrics.csv")
+            if row.get("alpha") and row.get("bound") and 0 < int(row["updates"])
+            and int(row["frames"]) <= run.frames
+        ]
+        if not rows or "alpha_lr" not in config.algo:
+            continue
+        alpha_init, alpha_lr = float(config.algo.alpha_init), float(config.algo.alpha_lr)
+        target = float(config.algo.target_bound)
+        settings[run.task, run.method] = (alpha_init, alpha_lr, target)
+        logs[run.task, run.method][run.seed] = {
+            int(row["frames"]): (int(row["updates"]), float(row["alpha"]), float(row["bound"]))
+            for row in rows
+        }
+        kappa = max(
+            np.log(float(row["alpha"]) / alpha_init) / (alpha_lr * int(row["updates"])) for row in rows
+        )
+        reached = [int(row["frames"]) for row in rows if float(row["bound"]) >= target]
+        rates.append({
+            "task": run.task, "method": run.method, "seed": run.seed, "alpha_init": alpha_init,
+            "alpha_lr": alpha_lr, "target_bound": target, "kappa": f"{kappa:.3f}",
+            "first_frames_at_target": reached[0] if reached else "",
+            "frames": max(int(row["frames"]) for row in rows), "final_alpha": rows[-1]["alpha"],
+            "final_bound": rows[-1]["bound"],
+        })
+    if not rates:
+        return
+    _write_csv(out / "dual_rates.csv", rates, list(rates[0]))
+    rows = []
+    for task in sorted({task for task, _ in logs}):
+        curves = {}
+        for method in in_paper_order({method for t, method in logs if t == task}):
+            seeds = logs[task, method]
+            frames = sorted(set.intersection(*(set(log) for log in seeds.values())))
+            alpha_init, alpha_lr, target = settings[task, method]
+            values = np.array([[seeds[seed][f] for f in frames] for seed in sorted(seeds)])
+            updates, alpha, bound = values[..., 0].mean(0), values[..., 1], values[..., 2]
+            ceiling = alpha_init * np.exp(alpha_lr * updates)
+            curves[method] = {"frames": frames, "bound": bound, "alpha": alpha, "ceiling": ceiling}
+            bound_mean, bound_ci = mean_confidence_interval(bound, confidence=confidence)
+            alpha_mean, alpha_ci = mean_confidence_interval(alpha, confidence=confidence)
+            for index, frame in enumerate(frames):
+                rows.append({
+                    "task": task, "method": method, "frames": frame, "updates": int(updates[index]),
+                    "bound_mean": bound_mean[index], "bound_ci": bound_ci[index],
+                    "alpha_mean": alpha_mean[index], "alpha_ci": alpha_ci[index],
+                    "alpha_ceiling": ceiling[index], "target_bound": target, "seeds": len(seeds),
+                })
+        targets = {settings[task, method][2] for method in curves}
+        if len(targets) == 1:
+            plot_dual_schedules(
+                curves, targets.pop(), out / f"dual_{_slug(task)}.png", confidence, title=task
+            )
+    _write_csv(out / "dual.csv", rows, list(rows[0]))
+
+
 def write_paper_comparison(
     scores: Mapping[str, np.ndarray],
     tasks: Sequence[str],
@@ -557,6 +631,7 @@ def aggregate(
         if paper is not None:
             write_paper_comparison(scores, tasks, final_frames, paper, out, confidence)
     write_learning_curves(runs, out, confidence)
+    write_dual(runs, out, confidence)
     if frames is not None:
         print(f"at {frames} frames: robustness, compressibility and videos left out", file=sys.stderr)
         return out

@@ -420,3 +420,39 @@ def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
     assert curves["mtc", 0.5] == pytest.approx(0.8, abs=0.01)
     sizes = {row["method"]: float(row["mean"]) for row in _rows(out / "compressibility.csv")}
     assert sizes["mtc"] < sizes["lz_sac"] <= 1.0
+
+
+def test_aggregate_shows_the_dual_of_each_schedule(tmp_path: Path) -> None:
+    sys.path.insert(0, str(RECIPES))
+    try:
+        from aggregate import aggregate
+    finally:
+        sys.path.remove(str(RECIPES))
+
+    schedules = {"mtc": 1e-4, "mtc_fast_dual": 1e-3}
+    for method, alpha_lr in schedules.items():
+        for seed in (0, 1):
+            folder = tmp_path / f"{method}_{seed}"
+            folder.mkdir()
+            algo = {"name": method, "alpha_init": 1e-6, "alpha_lr": alpha_lr, "target_bound": -7.0}
+            OmegaConf.save({"env": {"name": "walker_stand"}, "algo": algo, "seed": seed}, folder / "config.yaml")
+            lines = ["frames,updates,eval_return,alpha,bound"]
+            for frames in (2000, 3000, 4000):
+                updates = frames - 1000
+                # the fast dual's bound reaches I_p at 3000 frames; the paper schedule's never does
+                bound = -7.0 + seed if method == "mtc_fast_dual" and frames >= 3000 else -30.0 - seed
+                alpha = 1e-6 * np.exp(alpha_lr * updates * (1.0 if seed == 0 else 0.5))
+                lines.append(f"{frames},{updates},{100 + seed},{alpha},{bound}")
+            (folder / "metrics.csv").write_text("\n".join(lines) + "\n")
+    out = aggregate(tmp_path, reps=50)
+    assert (out / "dual_walker_stand.png").stat().st_size > 0
+    rates = {(row["method"], row["seed"]): row for row in _rows(out / "dual_rates.csv")}
+    assert float(rates["mtc", "0"]["kappa"]) == pytest.approx(1.0, abs=1e-3)
+    assert float(rates["mtc_fast_dual", "1"]["kappa"]) == pytest.approx(0.5, abs=1e-3)
+    assert rates["mtc_fast_dual", "0"]["first_frames_at_target"] == "3000"
+    assert rates["mtc", "0"]["first_frames_at_target"] == ""
+    dual = {(row["method"], int(row["frames"])): row for row in _rows(out / "dual.csv")}
+    assert sorted(dual) == [(m, f) for m in ("mtc", "mtc_fast_dual") for f in (2000, 3000, 4000)]
+    row = dual["mtc_fast_dual", 4000]
+    assert float(row["alpha_ceiling"]) == pytest.approx(1e-6 * np.exp(1e-3 * 3000))
+    assert float(row["bound_mean"]) == pytest.approx(-6.5) and row["seeds"] == "2"

@@ -11,6 +11,7 @@ from torchrl_mtc.metrics.compressibility import (
     trajectory_compressibility,
 )
 from torchrl_mtc.metrics.plots import (
+    plot_dual_schedules,
     plot_frame_strips,
     plot_interval_curves,
     plot_interval_estimates,
@@ -42,6 +43,7 @@ __all__ = [
     "normalise_by_largest",
     "performance_profiles",
     "plot_frame_strips",
+    "plot_dual_schedules",
     "plot_interval_curves",
     "plot_interval_estimates",
     "plot_learning_curves",

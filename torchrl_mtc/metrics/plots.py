@@ -23,6 +23,7 @@ from torchrl_mtc.metrics.statistics import (
 )
 
 __all__ = [
+    "plot_dual_schedules",
     "plot_frame_strips",
     "plot_interval_curves",
     "plot_interval_estimates",
@@ -159,6 +160,71 @@ def plot_interval_curves(
     if title is not None:
         axis.set_title(title)
     axis.legend(fontsize="small")
+    return _save(figure, path)
+
+
+def plot_dual_schedules(
+    curves: Mapping[str, Mapping[str, ArrayLike]],
+    target_bound: float,
+    path: str | os.PathLike,
+    confidence: float = 0.9,
+    title: str | None = None,
+) -> Path:
+    """The total-correlation dual over training: the bound against I_p, and alpha with its ceiling.
+
+    Args:
+        curves: ``{method: {"frames": [P], "bound": [S, P], "alpha": [S, P], "ceiling": [P]}}``
+            with S seeds: the bound C and the multiplier alpha of every seed at each of the P
+            frames, and the largest alpha the dual's optimiser can reach by then
+            (``alpha_init * exp(alpha_lr * updates)``).
+        target_bound: I_p, drawn as a horizontal line on the upper panel.
+        path: the PNG file to write.
+        confidence: coverage of the bands around the means over seeds.
+        title: figure title.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Examples:
+        >>> import tempfile, os
+        >>> out = os.path.join(tempfile.mkdtemp(), "dual.png")
+        >>> curve = {"frames": [1, 2], "bound": [[-9.0, -7.0], [-8.0, -7.1]],
+        ...          "alpha": [[1e-6, 2e-6], [1e-6, 3e-6]], "ceiling": [1e-6, 4e-6]}
+        >>> plot_dual_schedules({"mtc": curve}, -7.0, out).exists()
+        True
+    """
+    _check_methods(curves, "curves")
+    figure, (bound_axis, alpha_axis) = _figure(6.0, 5.5, rows=2)
+    for method, curve in curves.items():
+        frames = to_numpy(curve["frames"]).astype(np.float64)
+        bound = to_numpy(curve["bound"]).astype(np.float64)
+        log_alpha = np.log10(to_numpy(curve["alpha"]).astype(np.float64))
+        for name, values in (("bound", bound), ("alpha", log_alpha)):
+            if values.ndim != 2 or values.shape[1] != frames.size:
+                raise ValueError(
+                    f"curves[{method!r}][{name!r}] must be [seeds, {frames.size}], got {values.shape}."
+                )
+        mean, half = mean_confidence_interval(bound, confidence=confidence)
+        (line,) = bound_axis.plot(frames, mean, label=method)
+        bound_axis.fill_between(frames, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+        mean, half = mean_confidence_interval(log_alpha, confidence=confidence)
+        alpha_axis.plot(frames, 10**mean, color=line.get_color(), label=method)
+        alpha_axis.fill_between(
+            frames, 10 ** (mean - half), 10 ** (mean + half), color=line.get_color(), alpha=0.2
+        )
+        alpha_axis.plot(
+            frames, to_numpy(curve["ceiling"]), color=line.get_color(), linestyle="--",
+            label=f"{method}: alpha_init exp(lr t)",
+        )
+    bound_axis.axhline(target_bound, color="black", linestyle=":", label=f"I_p = {target_bound:g}")
+    bound_axis.set_ylabel("bound C (nats)")
+    bound_axis.legend(fontsize="small")
+    alpha_axis.set_yscale("log")
+    alpha_axis.set_ylabel("alpha")
+    alpha_axis.set_xlabel("frames")
+    alpha_axis.legend(fontsize="small")
+    if title is not None:
+        bound_axis.set_title(title)
     return _save(figure, path)
 
 
