@@ -5,7 +5,9 @@ defaults:
 
 # a training run folder (config.yaml and policy.pt, or checkpoints/) or a policy file
 run: ???
-# obs_noise | action_noise | mass | distractors | all
+# obs_noise | action_noise | mass | distractors | all (the paper's four), or one of the Real-World
+# RL suite's: action_delay | obs_delay | obs_dropped | action_dropped | obs_stuck | action_stuck |
+# action_repeated | mass_drift
 sweep: all
 # levels of a single sweep; null: the paper's (Meta-World: action noise up to 2.0)
 levels: null

@@ -455,15 +455,16 @@ def write_learning_curves(runs: Sequence[Run], out: Path, confidence: float) -> 
 
 
 def write_dual(runs: Sequence[Run], out: Path, confidence: float) -> None:
-    """The total-correlation dual of every regularised run: ``dual.csv``, ``dual_rates.csv``, PNGs.
+    """The total-correlation dual of every regularised run: ``dual.csv``, ``dual_rates.csv``, ``dual.png``.
 
-    Adam moves log alpha by about its learning rate per update when the sign of its gradient
-    holds (the bound below I_p), so ``alpha_t <= alpha_init * exp(kappa * alpha_lr * t)`` with
+    Adam moves log alpha by about its learning rate per update while the sign of its gradient
+    holds (the bound below I_p), so ``alpha_t ~ alpha_init * exp(kappa * alpha_lr * t)`` with
     ``kappa`` about 1 (at most (1 - beta1) / sqrt(1 - beta2), 3.2 with Adam's defaults, for
     gradients that jump). ``dual_rates.csv`` gives each run's measured ``kappa``, the largest
     ``ln(alpha_t / alpha_init) / (alpha_lr * t)`` over its logged rows, and the first frame at
     which its bound reached I_p; ``dual.csv`` the mean bound and alpha over seeds at each logged
-    frame, with the ceiling ``alpha_init * exp(alpha_lr * t)``.
+    frame, with the ceiling ``alpha_init * exp(alpha_lr * t)``; ``dual.png`` draws every task and
+    method, the bound as its gap to I_p.
     """
     logs: dict[tuple[str, str], dict[int, dict[int, tuple[float, float, float]]]] = defaultdict(dict)
     settings: dict[tuple[str, str], tuple[float, float, float]] = {}
@@ -498,9 +499,8 @@ def write_dual(runs: Sequence[Run], out: Path, confidence: float) -> None:
     if not rates:
         return
     _write_csv(out / "dual_rates.csv", rates, list(rates[0]))
-    rows = []
+    rows, curves = [], {}
     for task in sorted({task for task, _ in logs}):
-        curves = {}
         for method in in_paper_order({method for t, method in logs if t == task}):
             seeds = logs[task, method]
             frames = sorted(set.intersection(*(set(log) for log in seeds.values())))
@@ -508,7 +508,9 @@ def write_dual(runs: Sequence[Run], out: Path, confidence: float) -> None:
             values = np.array([[seeds[seed][f] for f in frames] for seed in sorted(seeds)])
             updates, alpha, bound = values[..., 0].mean(0), values[..., 1], values[..., 2]
             ceiling = alpha_init * np.exp(alpha_lr * updates)
-            curves[method] = {"frames": frames, "bound": bound, "alpha": alpha, "ceiling": ceiling}
+            curves[f"{task} {method}"] = {
+                "frames": frames, "gap": bound - target, "alpha": alpha, "ceiling": ceiling
+            }
             bound_mean, bound_ci = mean_confidence_interval(bound, confidence=confidence)
             alpha_mean, alpha_ci = mean_confidence_interval(alpha, confidence=confidence)
             for index, frame in enumerate(frames):
@@ -518,12 +520,8 @@ def write_dual(runs: Sequence[Run], out: Path, confidence: float) -> None:
                     "alpha_mean": alpha_mean[index], "alpha_ci": alpha_ci[index],
                     "alpha_ceiling": ceiling[index], "target_bound": target, "seeds": len(seeds),
                 })
-        targets = {settings[task, method][2] for method in curves}
-        if len(targets) == 1:
-            plot_dual_schedules(
-                curves, targets.pop(), out / f"dual_{_slug(task)}.png", confidence, title=task
-            )
     _write_csv(out / "dual.csv", rows, list(rows[0]))
+    plot_dual_schedules(curves, out / "dual.png", confidence, title="the total-correlation dual")
 
 
 def write_paper_comparison(

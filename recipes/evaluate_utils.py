@@ -15,7 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import EnvBase
 from torchrl.modules import ProbabilisticActor
 
-from torchrl_mtc.envs import PAPER_SWEEPS, PerturbationSweep, env_suite, make_env
+from torchrl_mtc.envs import PAPER_SWEEPS, RWRL_SWEEPS, PerturbationSweep, env_suite, make_env
 from torchrl_mtc.metrics import mean_confidence_interval
 from torchrl_mtc.modules.spec import NetworkSpec
 from torchrl_mtc.training import CheckpointManager, actor_from_payload, load_policy, network_spec
@@ -46,13 +46,13 @@ class EvaluatedRun:
 
 
 def sweep_names(sweep: str) -> list[str]:
-    """The sweeps that ``sweep=`` asks for (one name, or every paper sweep for ``all``)."""
+    """The sweeps that ``sweep=`` asks for (one name, or every paper sweep for ``all``; the
+    Real-World RL suite's sweeps run one at a time)."""
     if sweep == ALL_SWEEPS:
         return list(PAPER_SWEEPS)
-    if sweep not in PAPER_SWEEPS:
-        raise ValueError(
-            f"sweep={sweep!r} is unknown; choose one of {[*PAPER_SWEEPS, ALL_SWEEPS]}."
-        )
+    if sweep not in PAPER_SWEEPS and sweep not in RWRL_SWEEPS:
+        known = [*PAPER_SWEEPS, *RWRL_SWEEPS, ALL_SWEEPS]
+        raise ValueError(f"sweep={sweep!r} is unknown; choose one of {known}.")
     return [sweep]
 
 

@@ -272,7 +272,7 @@ def test_evaluate_cli_reports_unknown_sweep(trained_run: Path) -> None:
     result = _recipe("evaluate.py", f"run={trained_run}", "sweep=wind", check=False)
     assert result.returncode != 0
     assert (
-        "sweep='wind' is unknown; choose one of ['obs_noise', 'action_noise', 'mass', 'distractors', 'all']"
+        "sweep='wind' is unknown; choose one of ['obs_noise', 'action_noise', 'mass', 'distractors', 'action_delay', 'obs_delay', 'obs_dropped', 'action_dropped', 'obs_stuck', 'action_stuck', 'action_repeated', 'mass_drift', 'all']"
         in (result.stderr)
     )
 
@@ -445,7 +445,7 @@ def test_aggregate_shows_the_dual_of_each_schedule(tmp_path: Path) -> None:
                 lines.append(f"{frames},{updates},{100 + seed},{alpha},{bound}")
             (folder / "metrics.csv").write_text("\n".join(lines) + "\n")
     out = aggregate(tmp_path, reps=50)
-    assert (out / "dual_walker_stand.png").stat().st_size > 0
+    assert (out / "dual.png").stat().st_size > 0
     rates = {(row["method"], row["seed"]): row for row in _rows(out / "dual_rates.csv")}
     assert float(rates["mtc", "0"]["kappa"]) == pytest.approx(1.0, abs=1e-3)
     assert float(rates["mtc_fast_dual", "1"]["kappa"]) == pytest.approx(0.5, abs=1e-3)

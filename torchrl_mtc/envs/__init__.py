@@ -1,5 +1,8 @@
 """Environments, their suites, and perturbation transforms for robustness evaluation (paper section 5).
 
+Besides the paper's perturbations, the Real-World RL suite's (Dulac-Arnold et al., 2020):
+delays, dropped, stuck and repeated values, and physics that change during an episode.
+
 The transforms work on any TorchRL env simulated by MuJoCo (``DMControlEnv``,
 gymnasium MuJoCo envs through ``GymEnv``, Meta-World v3 through
 ``GymWrapper``), alone or inside the workers of ``SerialEnv`` / ``ParallelEnv``.
@@ -7,6 +10,14 @@ gymnasium MuJoCo envs through ``GymEnv``, Meta-World v3 through
 
 from torchrl_mtc.envs._mujoco import find_mujoco_model
 from torchrl_mtc.envs.action_noise import ActionNoise
+from torchrl_mtc.envs.corruption import (
+    DroppedActions,
+    DroppedObservations,
+    RepeatedActions,
+    StuckActions,
+    StuckObservations,
+)
+from torchrl_mtc.envs.delays import ActionDelay, ObservationDelay
 from torchrl_mtc.envs.distractors import SpuriousDistractors
 from torchrl_mtc.envs.factory import (
     apply_perturbations,
@@ -28,26 +39,44 @@ from torchrl_mtc.envs.physics_scaling import (
     MassScaling,
     PhysicsScaling,
 )
+from torchrl_mtc.envs.scheduled_physics import (
+    ScheduledDampingScaling,
+    ScheduledFrictionScaling,
+    ScheduledMassScaling,
+    ScheduledPhysicsScaling,
+)
 from torchrl_mtc.envs.suites import ENV_SUITES, SUCCESS_KEY, EnvSuite, env_suite, make_env
-from torchrl_mtc.envs.sweeps import METAWORLD_SWEEPS, PAPER_SWEEPS, PerturbationSweep
+from torchrl_mtc.envs.sweeps import METAWORLD_SWEEPS, PAPER_SWEEPS, RWRL_SWEEPS, PerturbationSweep
 
 __all__ = [
     "ENV_SUITES",
     "METAWORLD_SWEEPS",
     "PAPER_SWEEPS",
+    "RWRL_SWEEPS",
     "SUCCESS_KEY",
+    "ActionDelay",
     "ActionNoise",
     "ActuatorGearScaling",
     "DampingScaling",
+    "DroppedActions",
+    "DroppedObservations",
     "FrictionScaling",
     "MassScaling",
     "EnvSuite",
     "MetaWorldEnv",
     "MetaWorldSuccessReader",
+    "ObservationDelay",
     "ObservationNoise",
     "PerturbationSweep",
     "PhysicsScaling",
+    "RepeatedActions",
+    "ScheduledDampingScaling",
+    "ScheduledFrictionScaling",
+    "ScheduledMassScaling",
+    "ScheduledPhysicsScaling",
     "SpuriousDistractors",
+    "StuckActions",
+    "StuckObservations",
     "apply_perturbations",
     "env_suite",
     "find_mujoco_model",

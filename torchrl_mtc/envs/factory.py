@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import torch
 from torchrl.envs import (
@@ -19,9 +20,26 @@ from torchrl.envs import (
 
 from torchrl_mtc.envs._validation import as_std, check_dmc_task
 from torchrl_mtc.envs.action_noise import ActionNoise
+from torchrl_mtc.envs.corruption import (
+    DroppedActions,
+    DroppedObservations,
+    RepeatedActions,
+    StuckActions,
+    StuckObservations,
+)
+from torchrl_mtc.envs.delays import ActionDelay, ObservationDelay
 from torchrl_mtc.envs.distractors import SpuriousDistractors
 from torchrl_mtc.envs.observation_noise import ObservationNoise
 from torchrl_mtc.envs.physics_scaling import DampingScaling, FrictionScaling, MassScaling, Scale
+from torchrl_mtc.envs.scheduled_physics import (
+    ScheduledDampingScaling,
+    ScheduledFrictionScaling,
+    ScheduledMassScaling,
+)
+
+Drift = float | Mapping[str, Any]
+"""A random walk's standard deviation per step, or the keywords of a scheduled scaling
+(``{"schedule": "sine", "amplitude": 0.3, "period": 100}``)."""
 
 
 def make_dmc_env(
@@ -131,6 +149,13 @@ def make_gym_env(
     return TransformedEnv(env, DoubleToFloat())
 
 
+def _drift(make: Callable[..., Transform], drift: Drift | None) -> list[Transform]:
+    """The scheduled scaling that ``drift`` asks for: none for ``None`` or 0."""
+    if isinstance(drift, Mapping):
+        return [make(**drift)]
+    return [make(std=drift)] if drift else []
+
+
 def perturbation_transforms(
     obs_noise_std: float | Sequence[float] = 0.0,
     action_noise_std: float | Sequence[float] = 0.0,
@@ -139,6 +164,21 @@ def perturbation_transforms(
     *,
     friction_scale: Scale | None = None,
     damping_scale: Scale | None = None,
+    mass_drift: Drift | None = None,
+    friction_drift: Drift | None = None,
+    damping_drift: Drift | None = None,
+    obs_dropped: float = 0.0,
+    obs_dropped_duration: int = 1,
+    obs_stuck: float = 0.0,
+    obs_stuck_duration: int = 1,
+    obs_delay: int = 0,
+    action_repeated: int = 0,
+    action_repeated_probability: float = 1.0,
+    action_stuck: float = 0.0,
+    action_stuck_duration: int = 1,
+    action_dropped: float = 0.0,
+    action_dropped_duration: int = 1,
+    action_delay: int = 0,
     observation_keys: Sequence[str] | None = None,
     executed_action_key: str | None = None,
 ) -> list[Transform]:
@@ -148,14 +188,19 @@ def perturbation_transforms(
     arguments and the order.
 
     Raises:
-        ValueError: for a negative or non-finite std, a scale that is not finite and > 0, or a
-            negative number of distractor dimensions (the message names the value).
+        ValueError: for a negative or non-finite std, a scale that is not finite and > 0, a
+            negative number of distractor dimensions, a probability outside [0, 1], a
+            negative delay or number of repeated steps, a duration below 1 (the message names
+            the value).
         TypeError: for a value of the wrong kind.
 
     Examples:
         >>> [type(t).__name__ for t in perturbation_transforms(obs_noise_std=0.1, mass_scale=2.0)]
         ['MassScaling', 'ObservationNoise']
+        >>> [type(t).__name__ for t in perturbation_transforms(obs_delay=3, action_repeated=1)]
+        ['ObservationDelay', 'RepeatedActions']
     """
+    keys = None if observation_keys is None else list(observation_keys)
     transforms: list[Transform] = []
     if mass_scale is not None:
         transforms.append(MassScaling(mass_scale))
@@ -163,14 +208,35 @@ def perturbation_transforms(
         transforms.append(FrictionScaling(friction_scale))
     if damping_scale is not None:
         transforms.append(DampingScaling(damping_scale))
+    transforms += _drift(ScheduledMassScaling, mass_drift)
+    transforms += _drift(ScheduledFrictionScaling, friction_drift)
+    transforms += _drift(ScheduledDampingScaling, damping_drift)
     if as_std(obs_noise_std, "obs_noise_std").any():
         transforms.append(ObservationNoise(obs_noise_std, in_keys=observation_keys))
+    if obs_dropped:
+        transforms.append(DroppedObservations(obs_dropped, obs_dropped_duration, in_keys=keys))
+    if obs_stuck:
+        transforms.append(StuckObservations(obs_stuck, obs_stuck_duration, in_keys=keys))
+    if obs_delay:
+        transforms.append(ObservationDelay(obs_delay, in_keys=keys))
     if distractor_dim:
         transforms.append(SpuriousDistractors(distractor_dim))
-    if as_std(action_noise_std, "action_noise_std").any() or executed_action_key is not None:
-        transforms.append(
-            ActionNoise(action_noise_std, executed_action_key=executed_action_key)
-        )
+    # The action side from the env to the policy: the first one records the executed action.
+    actions: list[Transform] = []
+    if action_repeated:
+        actions.append(RepeatedActions(action_repeated_probability, action_repeated))
+    if action_stuck:
+        actions.append(StuckActions(action_stuck, action_stuck_duration))
+    if action_dropped:
+        actions.append(DroppedActions(action_dropped, action_dropped_duration))
+    recorder_needed = executed_action_key is not None and not (actions or action_delay)
+    if as_std(action_noise_std, "action_noise_std").any() or recorder_needed:
+        actions.append(ActionNoise(action_noise_std))
+    if action_delay:
+        actions.append(ActionDelay(action_delay))
+    if actions:
+        actions[0].executed_action_key = executed_action_key
+    transforms += actions
     return transforms
 
 
@@ -183,18 +249,35 @@ def apply_perturbations(
     *,
     friction_scale: Scale | None = None,
     damping_scale: Scale | None = None,
+    mass_drift: Drift | None = None,
+    friction_drift: Drift | None = None,
+    damping_drift: Drift | None = None,
+    obs_dropped: float = 0.0,
+    obs_dropped_duration: int = 1,
+    obs_stuck: float = 0.0,
+    obs_stuck_duration: int = 1,
+    obs_delay: int = 0,
+    action_repeated: int = 0,
+    action_repeated_probability: float = 1.0,
+    action_stuck: float = 0.0,
+    action_stuck_duration: int = 1,
+    action_dropped: float = 0.0,
+    action_dropped_duration: int = 1,
+    action_delay: int = 0,
     observation_keys: Sequence[str] | None = None,
     executed_action_key: str | None = None,
 ) -> TransformedEnv:
     """Appends the perturbation transforms that the given plain values ask for.
 
-    A perturbation is added only when it does something: a std above 0 (or an
-    ``executed_action_key`` to record), a scale that is not ``None``, a
-    distractor dimension above 0. The order is
-    physics (mass, friction, damping), observation noise, distractors (so the
-    noise falls on the true observation only), action noise. Every value may
-    come straight from a Hydra config (lists for ranges, dicts for per-element
-    scales).
+    A perturbation is added only when it does something: a std, probability, delay or
+    drift above 0 (or an ``executed_action_key`` to record), a scale that is not ``None``,
+    a distractor dimension above 0. The order is physics (mass, friction, damping, then
+    their drifts), observation noise, dropped, stuck and delayed observations,
+    distractors (so that the observation perturbations fall on the true observation only),
+    then, from the env to the policy, repeated, stuck and dropped actions, action noise,
+    delayed actions: the Real-World RL suite's order, in which the policy's action is
+    delayed, then noised, dropped, stuck and repeated. Every value may come straight from
+    a Hydra config (lists for ranges, dicts for per-element scales and schedules).
 
     Args:
         env: the env to perturb; a :class:`~torchrl.envs.TransformedEnv` gets
@@ -207,9 +290,31 @@ def apply_perturbations(
             appended to ``"observation"``.
         friction_scale: :class:`FrictionScaling` scale.
         damping_scale: :class:`DampingScaling` scale.
-        observation_keys: entries the observation noise falls on; defaults to
-            every floating-point observation entry.
-        executed_action_key: where :class:`ActionNoise` records the executed action.
+        mass_drift: a :class:`ScheduledMassScaling` during each episode: a number is the
+            ``std`` per step of a random walk in ``[0.25, 1.75]``, a mapping the
+            transform's keywords (``{"schedule": "sine", "amplitude": 0.3}``).
+        friction_drift: the same with :class:`ScheduledFrictionScaling`.
+        damping_drift: the same with :class:`ScheduledDampingScaling`.
+        obs_dropped: :class:`DroppedObservations` probability.
+        obs_dropped_duration: its duration (steps).
+        obs_stuck: :class:`StuckObservations` probability.
+        obs_stuck_duration: its duration (steps).
+        obs_delay: :class:`ObservationDelay` steps.
+        action_repeated: :class:`RepeatedActions` duration, the steps a repeated action
+            is applied again: with the default ``action_repeated_probability=1``, every
+            action is held ``action_repeated + 1`` steps (the Real-World RL suite's
+            repetition ``actions_steps``).
+        action_repeated_probability: its probability.
+        action_stuck: :class:`StuckActions` probability.
+        action_stuck_duration: its duration (steps).
+        action_dropped: :class:`DroppedActions` probability.
+        action_dropped_duration: its duration (steps).
+        action_delay: :class:`ActionDelay` steps.
+        observation_keys: entries the observation perturbations fall on; defaults to
+            every floating-point observation entry (and, for the dropped, stuck and
+            delayed observations, every ``uint8`` image).
+        executed_action_key: where the action transform closest to the env records the
+            executed action.
 
     Returns:
         The perturbed env. Seed it with ``env.set_seed`` to fix the perturbations.
@@ -220,6 +325,9 @@ def apply_perturbations(
         ... )
         >>> [type(t).__name__ for t in env.transform][2:]
         ['MassScaling', 'ObservationNoise']
+        >>> env = apply_perturbations(make_dmc_env("finger", "spin"), obs_delay=3, action_delay=3)
+        >>> [type(t).__name__ for t in env.transform][2:]
+        ['ObservationDelay', 'ActionDelay']
     """
     transforms = perturbation_transforms(
         obs_noise_std,
@@ -228,6 +336,21 @@ def apply_perturbations(
         distractor_dim,
         friction_scale=friction_scale,
         damping_scale=damping_scale,
+        mass_drift=mass_drift,
+        friction_drift=friction_drift,
+        damping_drift=damping_drift,
+        obs_dropped=obs_dropped,
+        obs_dropped_duration=obs_dropped_duration,
+        obs_stuck=obs_stuck,
+        obs_stuck_duration=obs_stuck_duration,
+        obs_delay=obs_delay,
+        action_repeated=action_repeated,
+        action_repeated_probability=action_repeated_probability,
+        action_stuck=action_stuck,
+        action_stuck_duration=action_stuck_duration,
+        action_dropped=action_dropped,
+        action_dropped_duration=action_dropped_duration,
+        action_delay=action_delay,
         observation_keys=observation_keys,
         executed_action_key=executed_action_key,
     )

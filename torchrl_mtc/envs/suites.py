@@ -15,7 +15,12 @@ from torchrl.envs import RewardSum, StepCounter, TransformedEnv
 
 from torchrl_mtc.envs.factory import apply_perturbations, make_dmc_env, make_gym_env
 from torchrl_mtc.envs.metaworld import SUCCESS_KEY, make_metaworld_env
-from torchrl_mtc.envs.sweeps import METAWORLD_SWEEPS, PAPER_SWEEPS, PerturbationSweep
+from torchrl_mtc.envs.sweeps import (
+    METAWORLD_SWEEPS,
+    PAPER_SWEEPS,
+    RWRL_SWEEPS,
+    PerturbationSweep,
+)
 
 __all__ = ["ENV_SUITES", "SUCCESS_KEY", "EnvSuite", "env_suite", "make_env"]
 
@@ -31,7 +36,8 @@ class EnvSuite:
         pixels: whether that entry is stacked RGB frames (else a flat float vector).
         needs_domain: whether a task is named by ``domain`` and ``task`` (dm_control).
         logs_success: whether every step writes ``SUCCESS_KEY``.
-        sweeps: the paper's robustness sweeps for this family.
+        sweeps: the robustness sweeps for this family: the paper's, then the Real-World RL
+            suite's.
     """
 
     family: str
@@ -43,7 +49,7 @@ class EnvSuite:
     sweeps: Mapping[str, PerturbationSweep]
 
     def sweep(self, name: str) -> PerturbationSweep:
-        """The paper's sweep ``name`` for this family.
+        """The sweep ``name`` for this family.
 
         Raises:
             ValueError: for an unknown sweep name (the message lists the known ones).
@@ -83,11 +89,21 @@ def _gym(task: str, seed: int, *, domain: None, device: torch.device | str) -> T
     return make_gym_env(task, seed=seed, device=device)
 
 
+_SWEEPS = {**PAPER_SWEEPS, **RWRL_SWEEPS}
+
 ENV_SUITES: dict[str, EnvSuite] = {
-    "dmc": EnvSuite("dmc", _dmc, "observation", False, True, False, PAPER_SWEEPS),
-    "dmc_pixels": EnvSuite("dmc_pixels", _dmc_pixels, "pixels", True, True, False, PAPER_SWEEPS),
-    "metaworld": EnvSuite("metaworld", _metaworld, "observation", False, False, True, METAWORLD_SWEEPS),
-    "gym": EnvSuite("gym", _gym, "observation", False, False, False, PAPER_SWEEPS),
+    "dmc": EnvSuite("dmc", _dmc, "observation", False, True, False, _SWEEPS),
+    "dmc_pixels": EnvSuite("dmc_pixels", _dmc_pixels, "pixels", True, True, False, _SWEEPS),
+    "metaworld": EnvSuite(
+        "metaworld",
+        _metaworld,
+        "observation",
+        False,
+        False,
+        True,
+        {**METAWORLD_SWEEPS, **RWRL_SWEEPS},
+    ),
+    "gym": EnvSuite("gym", _gym, "observation", False, False, False, _SWEEPS),
 }
 """DeepMind Control from states (flat float32 ``"observation"``) and from pixels (uint8 stacked
 frames under ``"pixels"``, PlaNet action repeat), Meta-World v3 (logs ``success``) and gymnasium

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
+
+_COUNTS = frozenset({"distractor_dim", "obs_delay", "action_delay", "action_repeated"})
+"""The ``apply_perturbations`` keywords that take an integer: their levels are passed as ints."""
 
 
 @dataclass(frozen=True)
@@ -21,6 +24,9 @@ class PerturbationSweep:
         levels: the perturbation strengths, the unperturbed ``reference`` first.
         reference: the level at which the env is left unperturbed.
         label: x-axis label of the sweep's figures.
+        settings: further ``apply_perturbations`` keywords of some levels, e.g. the
+            duration that goes with a probability of dropped values; a level without an
+            entry sets ``parameter`` only.
     """
 
     name: str
@@ -28,6 +34,7 @@ class PerturbationSweep:
     levels: tuple[float, ...]
     reference: float
     label: str
+    settings: Mapping[float, Mapping[str, Any]] = field(default_factory=dict, hash=False)
 
     def perturbation(self, level: float, base: Mapping[str, Any] | None = None) -> dict[str, Any]:
         """The ``apply_perturbations`` keywords of ``level``, on top of ``base``.
@@ -39,11 +46,14 @@ class PerturbationSweep:
             {'mass_scale': 0.5}
             >>> PAPER_SWEEPS["mass"].perturbation(1.0, {"distractor_dim": 8})
             {'distractor_dim': 8}
+            >>> RWRL_SWEEPS["obs_dropped"].perturbation(0.05)
+            {'obs_dropped': 0.05, 'obs_dropped_duration': 5}
         """
         values = dict(base or {})
         if level != self.reference:
-            value = int(level) if self.parameter == "distractor_dim" else float(level)
-            values[self.parameter] = value
+            counted = self.parameter in _COUNTS and float(level).is_integer()
+            values[self.parameter] = int(level) if counted else float(level)
+            values.update(self.settings.get(level, {}))
         return values
 
     def with_levels(self, levels: Sequence[float]) -> PerturbationSweep:
@@ -51,7 +61,7 @@ class PerturbationSweep:
         if not levels:
             raise ValueError(f"sweep {self.name!r} needs at least one level.")
         return PerturbationSweep(
-            self.name, self.parameter, tuple(levels), self.reference, self.label
+            self.name, self.parameter, tuple(levels), self.reference, self.label, self.settings
         )
 
 
@@ -86,3 +96,75 @@ METAWORLD_SWEEPS: dict[str, PerturbationSweep] = {
 }
 """The Meta-World sweeps: as :data:`PAPER_SWEEPS`, with action noise up to 2.0 (paper appendix)."""
 
+
+def _durations(parameter: str, durations: Mapping[float, int]) -> dict[float, dict[str, int]]:
+    """The ``settings`` that give each probability level of ``parameter`` its duration."""
+    return {level: {f"{parameter}_duration": duration} for level, duration in durations.items()}
+
+
+# The Real-World RL suite's combined challenge (Dulac-Arnold et al., 2020;
+# realworldrl_suite/environments/realworld_env.py, get_combined_challenge): easy, medium, hard.
+_RWRL_DELAYS = (0, 3, 6, 9)
+_RWRL_PROBABILITIES = (0.0, 0.01, 0.05, 0.1)
+_RWRL_DURATIONS = {0.01: 1, 0.05: 5, 0.1: 10}
+
+RWRL_SWEEPS: dict[str, PerturbationSweep] = {
+    "action_delay": PerturbationSweep(
+        "action_delay", "action_delay", _RWRL_DELAYS, 0, "action delay (steps)"
+    ),
+    "obs_delay": PerturbationSweep(
+        "obs_delay", "obs_delay", _RWRL_DELAYS, 0, "observation delay (steps)"
+    ),
+    "obs_dropped": PerturbationSweep(
+        "obs_dropped",
+        "obs_dropped",
+        _RWRL_PROBABILITIES,
+        0.0,
+        "dropped observation probability",
+        _durations("obs_dropped", _RWRL_DURATIONS),
+    ),
+    "action_dropped": PerturbationSweep(
+        "action_dropped",
+        "action_dropped",
+        _RWRL_PROBABILITIES,
+        0.0,
+        "dropped action probability",
+        _durations("action_dropped", _RWRL_DURATIONS),
+    ),
+    "obs_stuck": PerturbationSweep(
+        "obs_stuck",
+        "obs_stuck",
+        _RWRL_PROBABILITIES,
+        0.0,
+        "stuck observation probability",
+        _durations("obs_stuck", _RWRL_DURATIONS),
+    ),
+    "action_stuck": PerturbationSweep(
+        "action_stuck",
+        "action_stuck",
+        _RWRL_PROBABILITIES,
+        0.0,
+        "stuck action probability",
+        _durations("action_stuck", _RWRL_DURATIONS),
+    ),
+    "action_repeated": PerturbationSweep(
+        "action_repeated", "action_repeated", (0, 1, 2), 0, "repeated steps per action"
+    ),
+    "mass_drift": PerturbationSweep(
+        "mass_drift",
+        "mass_drift",
+        (0.0, 0.005, 0.01, 0.02),
+        0.0,
+        r"body mass random walk $\sigma$",
+    ),
+}
+"""The Real-World RL suite's perturbations, each at its reference and the suite's combined
+challenge levels easy, medium and hard: delays of 3, 6, 9 steps; dropped and stuck
+observations with probability 0.01, 0.05, 0.1 for 1, 5, 10 steps; every action held 1, 2, 3
+steps (``action_repeated`` 0, 1, 2: easy holds each action once, i.e. repeats nothing). The
+combined challenge drops and sticks observations only; the action sweeps take the
+observations' levels. ``mass_drift``, a random walk of the body mass scale
+in [0.25, 1.75] during each episode with a standard deviation of 0.005, 0.01, 0.02 per step,
+has levels of this package's choosing: the suite moves its physical parameters between
+episodes, not during them, and perturbs lengths rather than masses in its combined
+challenge."""

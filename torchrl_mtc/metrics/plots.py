@@ -165,19 +165,20 @@ def plot_interval_curves(
 
 def plot_dual_schedules(
     curves: Mapping[str, Mapping[str, ArrayLike]],
-    target_bound: float,
     path: str | os.PathLike,
     confidence: float = 0.9,
     title: str | None = None,
 ) -> Path:
-    """The total-correlation dual over training: the bound against I_p, and alpha with its ceiling.
+    """The total-correlation dual over training: the bound's gap to I_p, and alpha with its ceiling.
+
+    Runs of tasks with different I_p share the figure through the gap C - I_p (0: the
+    constraint binds).
 
     Args:
-        curves: ``{method: {"frames": [P], "bound": [S, P], "alpha": [S, P], "ceiling": [P]}}``
-            with S seeds: the bound C and the multiplier alpha of every seed at each of the P
-            frames, and the largest alpha the dual's optimiser can reach by then
-            (``alpha_init * exp(alpha_lr * updates)``).
-        target_bound: I_p, drawn as a horizontal line on the upper panel.
+        curves: ``{label: {"frames": [P], "gap": [S, P], "alpha": [S, P], "ceiling": [P]}}``
+            with S seeds: the bound's gap C - I_p and the multiplier alpha of every seed at each
+            of the P frames, and the alpha the dual's optimiser reaches by then when it moves
+            log alpha by its learning rate at every update (``alpha_init * exp(alpha_lr * t)``).
         path: the PNG file to write.
         confidence: coverage of the bands around the means over seeds.
         title: figure title.
@@ -188,43 +189,39 @@ def plot_dual_schedules(
     Examples:
         >>> import tempfile, os
         >>> out = os.path.join(tempfile.mkdtemp(), "dual.png")
-        >>> curve = {"frames": [1, 2], "bound": [[-9.0, -7.0], [-8.0, -7.1]],
+        >>> curve = {"frames": [1, 2], "gap": [[-2.0, 0.0], [-1.0, -0.1]],
         ...          "alpha": [[1e-6, 2e-6], [1e-6, 3e-6]], "ceiling": [1e-6, 4e-6]}
-        >>> plot_dual_schedules({"mtc": curve}, -7.0, out).exists()
+        >>> plot_dual_schedules({"walker_walk mtc": curve}, out).exists()
         True
     """
     _check_methods(curves, "curves")
-    figure, (bound_axis, alpha_axis) = _figure(6.0, 5.5, rows=2)
-    for method, curve in curves.items():
+    figure, (gap_axis, alpha_axis) = _figure(6.5, 6.0, rows=2)
+    for label, curve in curves.items():
         frames = to_numpy(curve["frames"]).astype(np.float64)
-        bound = to_numpy(curve["bound"]).astype(np.float64)
+        gap = to_numpy(curve["gap"]).astype(np.float64)
         log_alpha = np.log10(to_numpy(curve["alpha"]).astype(np.float64))
-        for name, values in (("bound", bound), ("alpha", log_alpha)):
+        for name, values in (("gap", gap), ("alpha", log_alpha)):
             if values.ndim != 2 or values.shape[1] != frames.size:
                 raise ValueError(
-                    f"curves[{method!r}][{name!r}] must be [seeds, {frames.size}], got {values.shape}."
+                    f"curves[{label!r}][{name!r}] must be [seeds, {frames.size}], got {values.shape}."
                 )
-        mean, half = mean_confidence_interval(bound, confidence=confidence)
-        (line,) = bound_axis.plot(frames, mean, label=method)
-        bound_axis.fill_between(frames, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+        mean, half = mean_confidence_interval(gap, confidence=confidence)
+        (line,) = gap_axis.plot(frames, mean, label=label)
+        gap_axis.fill_between(frames, mean - half, mean + half, color=line.get_color(), alpha=0.2)
         mean, half = mean_confidence_interval(log_alpha, confidence=confidence)
-        alpha_axis.plot(frames, 10**mean, color=line.get_color(), label=method)
+        alpha_axis.plot(frames, 10**mean, color=line.get_color(), label=label)
         alpha_axis.fill_between(
             frames, 10 ** (mean - half), 10 ** (mean + half), color=line.get_color(), alpha=0.2
         )
-        alpha_axis.plot(
-            frames, to_numpy(curve["ceiling"]), color=line.get_color(), linestyle="--",
-            label=f"{method}: alpha_init exp(lr t)",
-        )
-    bound_axis.axhline(target_bound, color="black", linestyle=":", label=f"I_p = {target_bound:g}")
-    bound_axis.set_ylabel("bound C (nats)")
-    bound_axis.legend(fontsize="small")
+        alpha_axis.plot(frames, to_numpy(curve["ceiling"]), color=line.get_color(), linestyle="--")
+    gap_axis.axhline(0.0, color="black", linestyle=":", label="C = I_p")
+    gap_axis.set_ylabel("bound C - I_p (nats)")
+    gap_axis.legend(fontsize="small")
     alpha_axis.set_yscale("log")
-    alpha_axis.set_ylabel("alpha")
+    alpha_axis.set_ylabel("alpha (dashed: alpha_init exp(lr t))")
     alpha_axis.set_xlabel("frames")
-    alpha_axis.legend(fontsize="small")
     if title is not None:
-        bound_axis.set_title(title)
+        gap_axis.set_title(title)
     return _save(figure, path)
 
 

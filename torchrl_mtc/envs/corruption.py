@@ -1,0 +1,425 @@
+"""Dropped, stuck and repeated values (the Real-World RL suite's non-Gaussian noise).
+
+Each entry of an observation or action runs its own countdown: an event (dropping,
+sticking) starts with probability ``probability`` on an entry where none is running and
+lasts ``duration`` values; repeated actions count over the whole action. The draws come
+from the transform's generator, seeded through the env (see
+:class:`~torchrl_mtc.envs._seeding.EnvSeededTransform`), so ``env.set_seed(s)`` fixes
+them; the countdowns restart at every reset.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from tensordict import NestedKey
+from torchrl.data import Bounded, TensorSpec
+
+from torchrl_mtc.envs._seeding import EnvSeededTransform
+from torchrl_mtc.envs._stateful import (
+    ActionStateTransform,
+    ObservationStateTransform,
+    check_count,
+    check_probability,
+    expand_mask,
+    masked,
+)
+
+
+@dataclass
+class _Countdown:
+    """Values left in the running event of each entry (0: none) and, where it matters, the
+    value each entry showed last."""
+
+    remaining: torch.Tensor
+    shown: torch.Tensor | None = None
+
+    def where(self, mask: torch.Tensor | None, other: _Countdown | None) -> _Countdown:
+        """This state where ``mask`` holds and ``other`` elsewhere (this state without a mask)."""
+        if mask is None or other is None:
+            return self
+        # A restarted entry shows nothing yet; the last value of the others stays.
+        shown = other.shown if self.shown is None else masked(mask, self.shown, other.shown)
+        return _Countdown(masked(mask, self.remaining, other.remaining), shown)
+
+
+class _Events(EnvSeededTransform):
+    """The probability and duration of the events, their draws, and the two countdowns."""
+
+    def __init__(self, probability: float, duration: int, **kwargs: Any) -> None:
+        probability = check_probability(probability)
+        duration = check_count(duration, "duration", 1)
+        super().__init__(**kwargs)
+        self.probability = probability
+        self.duration = duration
+
+    def _starts(self, shape: torch.Size, device: torch.device) -> torch.Tensor:
+        """Whether an event starts, for each entry of ``shape``, with ``probability``."""
+        return torch.rand(shape, generator=self._generator).to(device) < self.probability
+
+    def _drop(self, state: _Countdown, value: torch.Tensor, zero: torch.Tensor) -> torch.Tensor:
+        """``value`` with the dropped entries at ``zero``: an idle entry starts its drop now."""
+        starts = (state.remaining == 0) & self._starts(value.shape, value.device)
+        remaining = torch.where(starts, self.duration, state.remaining)
+        dropped = remaining > 0
+        state.remaining = torch.where(dropped, remaining - 1, 0)
+        return torch.where(dropped, zero, value)
+
+    def _stick(self, state: _Countdown, value: torch.Tensor) -> torch.Tensor:
+        """``value`` with the stuck entries at their last value: an idle entry that shows a
+        value may stick at it for the next ``duration`` values."""
+        stuck = state.remaining > 0
+        if state.shown is None:
+            # A copy: ``value`` may be a buffer that its owner overwrites (shared memory).
+            state.shown = value.clone()
+        else:
+            state.shown = torch.where(stuck, state.shown, value)
+        remaining = torch.where(stuck, state.remaining - 1, 0)
+        starts = (remaining == 0) & self._starts(value.shape, value.device)
+        state.remaining = torch.where(starts, self.duration, remaining)
+        return state.shown
+
+    def _fields(self) -> str:
+        return f"probability={self.probability:g}, duration={self.duration}"
+
+
+class _ObservationEvents(ObservationStateTransform, _Events):
+    """Events on observation entries, at reset and at every step."""
+
+    def __init__(
+        self,
+        probability: float,
+        duration: int,
+        in_keys: list[NestedKey] | None,
+        out_keys: list[NestedKey] | None,
+    ) -> None:
+        super().__init__(
+            in_keys,
+            out_keys,
+            probability=probability,
+            duration=duration,
+            seed_salt=f"{type(self).__name__}{in_keys!r}{out_keys!r}",
+        )
+
+    @abc.abstractmethod
+    def _emit(self, state: _Countdown, value: torch.Tensor) -> torch.Tensor:
+        """The observation shown for the env's ``value``; moves ``state`` on."""
+
+    def _start(
+        self, key: NestedKey, value: torch.Tensor, mask: torch.Tensor | None
+    ) -> torch.Tensor:
+        state = _Countdown(value.new_zeros(value.shape, dtype=torch.int64))
+        shown = self._emit(state, value)
+        self._state[key] = state.where(mask, self._state.get(key))
+        return shown
+
+    def _advance(self, key: NestedKey, value: torch.Tensor) -> torch.Tensor:
+        return self._emit(self._state[key], value)
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}({self._fields()}, in_keys={self.in_keys}, "
+            f"out_keys={self.out_keys})"
+        )
+
+
+class _ActionEvents(ActionStateTransform, _Events):
+    """Events on the entries of the executed action."""
+
+    def __init__(
+        self,
+        probability: float,
+        duration: int,
+        action_key: NestedKey,
+        executed_action_key: NestedKey | None,
+    ) -> None:
+        super().__init__(
+            action_key,
+            executed_action_key,
+            probability=probability,
+            duration=duration,
+            seed_salt=f"{type(self).__name__}({action_key!r})",
+        )
+
+    def _start(self, zero_action: torch.Tensor, mask: torch.Tensor | None) -> None:
+        state = _Countdown(zero_action.new_zeros(zero_action.shape, dtype=torch.int64))
+        self._state["events"] = state.where(mask, self._state.get("events"))
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}({self._fields()}, action_key={self.action_key!r}, "
+            f"executed_action_key={self.executed_action_key!r})"
+        )
+
+
+class DroppedObservations(_ObservationEvents):
+    """Replaces observation entries by 0 for ``duration`` steps, each with ``probability``.
+
+    At every observation (the reset's included), each entry that is not being dropped
+    starts a drop with probability ``p``: it then reads 0 for this observation and the next
+    ``duration - 1`` ones, after which it may be dropped again at once. With
+    ``duration=1`` each entry is replaced by 0 independently with probability ``p`` at each
+    step; ``p=1`` gives zeros, ``p=0`` the observations untouched. This is the Real-World RL
+    suite's ``dropped`` noise (``observations_prob``, ``observations_steps``), whose
+    countdowns this transform restarts at every reset. Where a bounded spec excludes 0, its
+    bounds are widened to include it; other specs are unchanged.
+
+    Args:
+        probability: the probability ``p`` in ``[0, 1]`` that an entry starts a drop.
+        duration: observations a drop lasts (an integer >= 1).
+        in_keys: observation entries to corrupt. Defaults to every floating-point and every
+            ``uint8`` (image) entry of the observation spec.
+        out_keys: where to write the corrupted values. Defaults to ``in_keys`` (in place).
+
+    Raises:
+        ValueError: for a probability outside ``[0, 1]`` or a duration that is not an
+            integer >= 1 (the message names the value).
+
+    Examples:
+        >>> from torchrl.envs import GymEnv, TransformedEnv
+        >>> env = TransformedEnv(
+        ...     GymEnv("HalfCheetah-v5"),
+        ...     DroppedObservations(0.5, in_keys=["observation"], out_keys=["dropped"]),
+        ... )
+        >>> _ = env.set_seed(0)
+        >>> rollout = env.rollout(100)
+        >>> dropped, clean = rollout["next", "dropped"], rollout["next", "observation"]
+        >>> 0.4 < (dropped == 0).float().mean().item() < 0.6
+        True
+        >>> bool((dropped == clean)[dropped != 0].all())
+        True
+    """
+
+    def __init__(
+        self,
+        probability: float,
+        duration: int = 1,
+        in_keys: list[NestedKey] | None = None,
+        out_keys: list[NestedKey] | None = None,
+    ) -> None:
+        super().__init__(probability, duration, in_keys, out_keys)
+
+    def _emit(self, state: _Countdown, value: torch.Tensor) -> torch.Tensor:
+        return self._drop(state, value, value.new_zeros(()))
+
+    def _output_spec(self, spec: TensorSpec) -> TensorSpec:
+        if not isinstance(spec, Bounded):
+            return spec.clone()
+        low, high = spec.space.low, spec.space.high
+        return Bounded(
+            low=low.clamp(max=0),
+            high=high.clamp(min=0),
+            shape=spec.shape,
+            dtype=spec.dtype,
+            device=spec.device,
+        )
+
+
+class StuckObservations(_ObservationEvents):
+    """Freezes observation entries at their current value for ``duration`` steps, each with
+    probability ``probability``.
+
+    After every observation (the reset's included), each entry that is not stuck sticks
+    with probability ``p``: the next ``duration`` observations show the value it has just
+    shown, after which it may stick again at once (at the same value). So ``p=1`` freezes
+    every entry at its reset value; ``p=0`` returns the observations untouched. This is the
+    Real-World RL suite's ``stuck`` noise (``observations_prob``, ``observations_steps``),
+    whose countdowns this transform restarts at every reset. The observation spec is
+    unchanged: a stuck value is a past value of the same entry.
+
+    Args:
+        probability: the probability ``p`` in ``[0, 1]`` that an entry sticks.
+        duration: observations a stuck entry holds its value (an integer >= 1).
+        in_keys: observation entries to corrupt. Defaults to every floating-point and every
+            ``uint8`` (image) entry of the observation spec.
+        out_keys: where to write the corrupted values. Defaults to ``in_keys`` (in place).
+
+    Raises:
+        ValueError: for a probability outside ``[0, 1]`` or a duration that is not an
+            integer >= 1 (the message names the value).
+
+    Examples:
+        >>> from torchrl.envs import GymEnv, TransformedEnv
+        >>> env = TransformedEnv(GymEnv("HalfCheetah-v5"), StuckObservations(1.0, duration=3))
+        >>> rollout = env.rollout(4)
+        >>> bool((rollout["next", "observation"] == rollout["observation"][0]).all())
+        True
+    """
+
+    def __init__(
+        self,
+        probability: float,
+        duration: int = 1,
+        in_keys: list[NestedKey] | None = None,
+        out_keys: list[NestedKey] | None = None,
+    ) -> None:
+        super().__init__(probability, duration, in_keys, out_keys)
+
+    def _emit(self, state: _Countdown, value: torch.Tensor) -> torch.Tensor:
+        return self._stick(state, value)
+
+
+class DroppedActions(_ActionEvents):
+    """Executes 0 instead of action entries for ``duration`` steps, each with probability
+    ``probability``.
+
+    At every step, each entry that is not being dropped starts a drop with probability
+    ``p``: the base env then executes 0 for it at this step and the next ``duration - 1``
+    ones (0 clamped into the bounds where it is not admissible). ``p=1`` executes the zero
+    action, ``p=0`` the policy's. This is the Real-World RL suite's ``dropped`` action
+    noise (``actions_prob``, ``actions_steps``). The tensordict keeps the policy's action;
+    ``executed_action_key`` records the executed one. The action spec is unchanged.
+
+    Args:
+        probability: the probability ``p`` in ``[0, 1]`` that an entry starts a drop.
+        duration: steps a drop lasts (an integer >= 1).
+        action_key: the action entry to corrupt.
+        executed_action_key: if given, the action the base env executed at step ``t`` is
+            written to ``("next", executed_action_key)`` (zeros at reset).
+
+    Raises:
+        ValueError: for a probability outside ``[0, 1]`` or a duration that is not an
+            integer >= 1 (the message names the value).
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.envs import DMControlEnv, TransformedEnv
+        >>> env = TransformedEnv(
+        ...     DMControlEnv("walker", "walk"),
+        ...     DroppedActions(1.0, executed_action_key="executed_action"),
+        ... )
+        >>> rollout = env.rollout(3, lambda td: td.set("action", torch.full((6,), 0.5)))
+        >>> bool((rollout["next", "executed_action"] == 0).all())
+        True
+    """
+
+    def __init__(
+        self,
+        probability: float,
+        duration: int = 1,
+        action_key: NestedKey = "action",
+        executed_action_key: NestedKey | None = None,
+    ) -> None:
+        super().__init__(probability, duration, action_key, executed_action_key)
+
+    def _start(self, zero_action: torch.Tensor, mask: torch.Tensor | None) -> None:
+        super()._start(zero_action, mask)
+        self._state["zero"] = zero_action
+
+    def _execute(self, action: torch.Tensor) -> torch.Tensor:
+        return self._drop(self._state["events"], action, self._state["zero"])
+
+
+class StuckActions(_ActionEvents):
+    """Freezes executed action entries at their current value for ``duration`` steps, each
+    with probability ``probability``.
+
+    After every step, each entry that is not stuck sticks with probability ``p``: the base
+    env executes the value it has just executed for the next ``duration`` steps instead of
+    the policy's, after which the entry may stick again at once. The first step of an
+    episode executes the policy's action. So ``p=1`` executes the episode's first action
+    throughout; ``p=0`` the policy's. This is the Real-World RL suite's ``stuck`` action
+    noise (``actions_prob``, ``actions_steps``). The tensordict keeps the policy's action;
+    ``executed_action_key`` records the executed one. The action spec is unchanged.
+
+    Args:
+        probability: the probability ``p`` in ``[0, 1]`` that an entry sticks.
+        duration: steps a stuck entry holds its value (an integer >= 1).
+        action_key: the action entry to corrupt.
+        executed_action_key: if given, the action the base env executed at step ``t`` is
+            written to ``("next", executed_action_key)`` (zeros at reset).
+
+    Raises:
+        ValueError: for a probability outside ``[0, 1]`` or a duration that is not an
+            integer >= 1 (the message names the value).
+
+    Examples:
+        >>> from torchrl.envs import GymEnv, TransformedEnv
+        >>> env = TransformedEnv(
+        ...     GymEnv("HalfCheetah-v5"),
+        ...     StuckActions(1.0, executed_action_key="executed_action"),
+        ... )
+        >>> rollout = env.rollout(4)
+        >>> bool((rollout["next", "executed_action"] == rollout["action"][0]).all())
+        True
+    """
+
+    def __init__(
+        self,
+        probability: float,
+        duration: int = 1,
+        action_key: NestedKey = "action",
+        executed_action_key: NestedKey | None = None,
+    ) -> None:
+        super().__init__(probability, duration, action_key, executed_action_key)
+
+    def _execute(self, action: torch.Tensor) -> torch.Tensor:
+        return self._stick(self._state["events"], action)
+
+
+class RepeatedActions(_ActionEvents):
+    """Applies the previous action again for ``duration`` steps, with probability ``probability``.
+
+    After every freshly executed action, with probability ``p`` the base env executes that
+    same action again for the next ``duration`` steps instead of the policy's; then the
+    policy's action is executed again, so a fresh action follows every repetition. With
+    ``p=1`` every action is held for ``duration + 1`` steps: the Real-World RL suite's
+    ``repetition`` noise, whose ``actions_steps`` counts the fresh step too
+    (``actions_steps = duration + 1``). ``p=0`` executes the policy's actions. The whole
+    action repeats (entries are not drawn separately). The tensordict keeps the policy's
+    action; ``executed_action_key`` records the executed one. The action spec is unchanged.
+
+    Args:
+        probability: the probability ``p`` in ``[0, 1]`` that a fresh action is repeated.
+        duration: steps a repetition lasts (an integer >= 1).
+        action_key: the action entry to repeat.
+        executed_action_key: if given, the action the base env executed at step ``t`` is
+            written to ``("next", executed_action_key)`` (zeros at reset).
+
+    Raises:
+        ValueError: for a probability outside ``[0, 1]`` or a duration that is not an
+            integer >= 1 (the message names the value).
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.envs import DMControlEnv, TransformedEnv
+        >>> env = TransformedEnv(
+        ...     DMControlEnv("cartpole", "swingup"),
+        ...     RepeatedActions(1.0, duration=1, executed_action_key="executed_action"),
+        ... )
+        >>> actions = iter(torch.tensor([[0.25], [0.5], [0.75], [1.0], [-1.0]]))
+        >>> rollout = env.rollout(5, lambda td: td.set("action", next(actions)))
+        >>> rollout["next", "executed_action"].squeeze(-1).tolist()
+        [0.25, 0.25, 0.75, 0.75, -1.0]
+    """
+
+    def __init__(
+        self,
+        probability: float,
+        duration: int = 1,
+        action_key: NestedKey = "action",
+        executed_action_key: NestedKey | None = None,
+    ) -> None:
+        super().__init__(probability, duration, action_key, executed_action_key)
+
+    def _start(self, zero_action: torch.Tensor, mask: torch.Tensor | None) -> None:
+        # One countdown per env of the batch, over the whole action.
+        batch_shape = zero_action.shape[: self.parent.batch_dims]
+        state = _Countdown(zero_action.new_zeros(batch_shape, dtype=torch.int64))
+        self._state["events"] = state.where(mask, self._state.get("events"))
+
+    def _execute(self, action: torch.Tensor) -> torch.Tensor:
+        state = self._state["events"]
+        repeating = state.remaining > 0
+        if state.shown is not None:
+            action = torch.where(expand_mask(repeating, action), state.shown, action)
+        starts = self._starts(repeating.shape, repeating.device)
+        state.remaining = torch.where(
+            repeating, state.remaining - 1, torch.where(starts, self.duration, 0)
+        )
+        # A copy: ``action`` may be a buffer that its owner overwrites (shared memory).
+        state.shown = action.clone() if state.shown is None else action
+        return action
