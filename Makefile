@@ -20,8 +20,9 @@ test-fast: $(STAMP)
 	$(VENV)/bin/python -m pytest -q -m "not slow"
 
 # MTC learning to balance InvertedPendulum-v5 in a few minutes on two cores, with the fast settings
-# (8 trained transitions per slice, bfloat16): runs/<name>/{metrics.csv,learning_curve.png,policy.pt}
-QUICKSTART := env=gym/InvertedPendulum-v5 network=small algo.trained_positions=8 precision=bf16 \
+# (8 trained transitions per slice; bfloat16 where the CPU has it in hardware, else float32):
+# runs/<name>/{metrics.csv,learning_curve.png,policy.pt}
+QUICKSTART := env=gym/InvertedPendulum-v5 network=small algo.trained_positions=8 precision=auto \
 	collector.total_frames=4000 collector.init_random_frames=1000 eval.interval_frames=1000 \
 	eval.episodes=5 checkpoint.interval_frames=2000 logger.interval_frames=500
 

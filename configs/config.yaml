@@ -1,11 +1,13 @@
 # python recipes/mtc_sac.py [group=option ...] [key=value ...]
+# network and optim come before algo: an algo may replace their options (algo/rpc_orig.yaml's
+# `override`), and Hydra overrides only groups listed before the config that overrides them
 defaults:
   - env: dmc/finger_spin
-  - algo: mtc
   - network: paper
+  - optim: default
+  - algo: mtc
   - collector: default
   - replay: default
-  - optim: default
   - eval: default
   - checkpoint: default
   - logger: csv
@@ -15,8 +17,10 @@ defaults:
 seed: 0
 # auto: cuda when available, else cpu
 device: auto
-# fp32, or bf16: network forwards under bfloat16 autocast (CPU with AMX, CUDA), densities, the
-# bound, targets, reductions and optimizer state in fp32
+# fp32, bf16 or auto. bf16: network forwards under bfloat16 autocast, densities, the bound,
+# targets, reductions and optimizer state in fp32; it pays on CUDA and on CPUs with AMX or
+# AVX512-BF16 and is emulated (2.6x slower than fp32, measured) on other CPUs. auto: bf16 where it
+# pays, else fp32; the run's config.yaml records the choice
 precision: fp32
 # torch.compile the whole update (loss, backward, optimizer steps); the LSTMs become traceable ones
 compile: false

@@ -51,6 +51,7 @@ from torchrl_mtc.metrics import (
 METHOD_ORDER = (
     "mtc", "rpc", "rpc_orig", "lz_sac", "spac", "sac", "curl", "sac_ae", "mtc_noa", "sac_encoder",
     "mtc_fast_dual", "mtc_noa_fast_dual",
+    "mtc_history", "sac_history",
 )
 
 

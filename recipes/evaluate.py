@@ -28,6 +28,7 @@ from evaluate_utils import (
     write_csv,
 )
 from omegaconf import DictConfig
+from run_config import config_errors
 from tqdm import tqdm
 
 from torchrl_mtc.evaluation import (
@@ -41,17 +42,19 @@ from torchrl_mtc.metrics import action_predictability, plot_trajectories, trajec
 
 @hydra.main(config_path="../configs", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    sweep_names(cfg.sweep)
-    check_settings(cfg)
-    run = load_run(cfg.run)
-    sweeps = resolve_sweeps(cfg, run)
-    out = Path(cfg.out) if cfg.out is not None else run.folder
-    out.mkdir(parents=True, exist_ok=True)
-    max_steps = cfg.max_steps or run.env.episode_length
-    env_fn = make_env_fn(run, max_steps)
-    probe = env_fn(run.perturbation)
-    check_observation(run, probe)
-    probe.close()
+    # everything read or built from the config: a bad value exits with its one-line message
+    with config_errors():
+        sweep_names(cfg.sweep)
+        check_settings(cfg)
+        run = load_run(cfg.run)
+        sweeps = resolve_sweeps(cfg, run)
+        out = Path(cfg.out) if cfg.out is not None else run.folder
+        out.mkdir(parents=True, exist_ok=True)
+        max_steps = cfg.max_steps or run.env.episode_length
+        env_fn = make_env_fn(run, max_steps)
+        probe = env_fn(run.perturbation)
+        check_observation(run, probe)
+        probe.close()
     labels = {"task": run.task, "method": run.method, "seed": run.seed}
     trajectories = cfg.trajectories if cfg.metrics else 0
     bar = tqdm(

@@ -138,10 +138,19 @@ def load_run(run: str) -> EvaluatedRun:
 
 
 def evaluation_env(
-    perturbation: Mapping[str, Any], *, env: Mapping[str, Any], max_steps: int
+    perturbation: Mapping[str, Any],
+    *,
+    env: Mapping[str, Any],
+    max_steps: int,
+    networks: NetworkSpec | None = None,
 ) -> EnvBase:
-    """One evaluation env of the run's task with the given perturbations."""
-    return make_env(
+    """One evaluation env of the run's task with the given perturbations.
+
+    With the policy's ``networks`` it stacks the observations the actor reads as in training
+    (:meth:`NetworkSpec.stack_history`, for a history policy), on top of the perturbations: the
+    policy sees the perturbed observations stacked.
+    """
+    task_env = make_env(
         env["family"],
         env["task"],
         domain=env.get("domain"),
@@ -149,12 +158,17 @@ def evaluation_env(
         perturbation=dict(perturbation),
         **env.get("options", {}),
     )
+    return task_env if networks is None else networks.stack_history(task_env)
 
 
 def make_env_fn(run: EvaluatedRun, max_steps: int) -> Callable[[Mapping[str, Any]], EnvBase]:
-    """``perturbation -> env`` for :func:`~torchrl_mtc.evaluation.robustness_sweep` (picklable)."""
+    """``perturbation -> env`` for :func:`~torchrl_mtc.evaluation.robustness_sweep` (picklable),
+    with the observation stacking of the run's policy."""
     return functools.partial(
-        evaluation_env, env=OmegaConf.to_container(run.env, resolve=True), max_steps=max_steps
+        evaluation_env,
+        env=OmegaConf.to_container(run.env, resolve=True),
+        max_steps=max_steps,
+        networks=run.networks,
     )
 
 

@@ -23,9 +23,10 @@ from mtc_sac_utils import (
     make_task_env,
     policy_metadata,
     seed_everything,
+    unstored_keys,
 )
 from omegaconf import DictConfig, OmegaConf
-from run_config import check_group_choices, resolve_device
+from run_config import check_group_choices, config_errors, resolve_device
 from run_folder import config_differences, prepare_run
 from torchrl.objectives import SoftUpdate
 from tqdm import tqdm
@@ -55,46 +56,49 @@ from torchrl_mtc.training import (
 
 @hydra.main(config_path="../configs", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    cfg, run_dir, lock = prepare_run(cfg)
-    device = resolve_device(cfg.device)
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-    seed_everything(cfg.seed)
+    # everything read or built from the config: a bad value exits with its one-line message
+    with config_errors():
+        cfg, run_dir, lock = prepare_run(cfg)
+        device = resolve_device(cfg.device)
+        if cfg.threads:
+            torch.set_num_threads(cfg.threads)
+        seed_everything(cfg.seed)
 
-    train_env = make_task_env(cfg, cfg.seed, train=True)
-    eval_env = make_task_env(cfg, cfg.seed + 10_000, train=False, device=device)
-    spec = make_network_spec(cfg, train_env)
-    networks = spec.build(train_env.action_spec_unbatched).to(device)
-    loss = make_loss_module(cfg, networks, train_env)
-    optimizers = make_optimizers(
-        loss_parameter_groups(loss), cfg.optim.lr, cfg.algo.get("alpha_lr"), capturable=cfg.cudagraphs
-    )
-    replay = make_replay(cfg, spec, device)
-    checkpoints = CheckpointManager(run_dir / "checkpoints", cfg.checkpoint.keep_last)
-    metrics = MetricsCSV(run_dir / "metrics.csv", METRIC_COLUMNS)
-    logger = make_logger(cfg, run_dir)
-    config_yaml = OmegaConf.to_yaml(cfg, resolve=True)
+        train_env = make_task_env(cfg, cfg.seed, train=True)
+        eval_env = make_task_env(cfg, cfg.seed + 10_000, train=False, device=device)
+        spec = make_network_spec(cfg, train_env)
+        networks = spec.build(train_env.action_spec_unbatched).to(device)
+        loss = make_loss_module(cfg, networks, train_env)
+        optimizers = make_optimizers(
+            loss_parameter_groups(loss), cfg.optim.lr, cfg.algo.get("alpha_lr"), capturable=cfg.cudagraphs
+        )
+        replay = make_replay(cfg, spec, device)
+        unstored = unstored_keys(cfg, spec)
+        checkpoints = CheckpointManager(run_dir / "checkpoints", cfg.checkpoint.keep_last)
+        metrics = MetricsCSV(run_dir / "metrics.csv", METRIC_COLUMNS)
+        logger = make_logger(cfg, run_dir)
+        config_yaml = OmegaConf.to_yaml(cfg, resolve=True)
 
-    def check_config(saved: str, path) -> None:
-        differences = config_differences(OmegaConf.create(saved), cfg)
-        if differences:
-            raise ValueError(f"{path} comes from another configuration; differences:\n  " + "\n  ".join(differences))
+        def check_config(saved: str, path) -> None:
+            differences = config_differences(OmegaConf.create(saved), cfg)
+            if differences:
+                raise ValueError(f"{path} comes from another configuration; differences: {'; '.join(differences)}.")
 
-    progress = restore_checkpoint(
-        checkpoints, loss=loss, optimizers=optimizers, replay=replay, metrics=metrics, check_config=check_config
-    )
-    train_env.set_seed(cfg.seed + progress.frames)  # a resumed run continues on fresh episodes
-    update_step = UpdateStep(
-        loss,
-        optimizers,
-        (TrunkSoftUpdate if isinstance(loss, AuxiliaryPixelSACLoss) else SoftUpdate)(loss, tau=cfg.optim.tau),
-        cfg.optim.target_update_interval,
-        compile=cfg.compile,
-        compile_mode=cfg.compile_mode,
-        cudagraphs=cfg.cudagraphs,
-        autocast=loss_autocast(cfg),
-    )
-    update_step.calls = progress.updates
+        progress = restore_checkpoint(
+            checkpoints, loss=loss, optimizers=optimizers, replay=replay, metrics=metrics, check_config=check_config
+        )
+        train_env.set_seed(cfg.seed + progress.frames)  # a resumed run continues on fresh episodes
+        update_step = UpdateStep(
+            loss,
+            optimizers,
+            (TrunkSoftUpdate if isinstance(loss, AuxiliaryPixelSACLoss) else SoftUpdate)(loss, tau=cfg.optim.tau),
+            cfg.optim.target_update_interval,
+            compile=cfg.compile,
+            compile_mode=cfg.compile_mode,
+            cudagraphs=cfg.cudagraphs,
+            autocast=loss_autocast(cfg),
+        )
+        update_step.calls = progress.updates
 
     def update() -> dict[str, float]:
         out = update_step(replay.sample())
@@ -142,7 +146,7 @@ def main(cfg: DictConfig) -> None:
         )
         for batch in collector:
             batch = progress.label_trajectories(batch)
-            replay.extend(batch)
+            replay.extend(batch.exclude(*unstored) if unstored else batch)
             progress.record_episodes(batch)
             if len(replay) >= cfg.collector.init_random_frames:
                 for _ in range(updates_per_batch):
@@ -176,5 +180,6 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    check_group_choices(sys.argv[1:])
+    with config_errors():
+        check_group_choices(sys.argv[1:])
     main()

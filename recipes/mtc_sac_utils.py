@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
+from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import EnvBase, ParallelEnv, SerialEnv
 from torchrl.objectives import LossModule
@@ -18,7 +19,7 @@ from torchrl.record.loggers import Logger, get_logger
 
 from torchrl_mtc.data import make_history_replay_buffer
 from torchrl_mtc.envs import env_suite, make_env
-from torchrl_mtc.modules import MTCNetworks
+from torchrl_mtc.modules import MTCNetworks, with_observation_history
 from torchrl_mtc.modules.spec import NetworkSpec
 from torchrl_mtc.objectives import UNREGULARISED_PRESETS, make_loss, preset_networks
 
@@ -28,8 +29,9 @@ os.environ["PYTHONPATH"] = os.pathsep.join(
     path for path in (str(Path(__file__).resolve().parent), os.environ.get("PYTHONPATH")) if path
 )
 
-# Loss arguments of configs/algo that are not MTCLoss's.
-_NOT_LOSS_ARGUMENTS = ("name", "preset", "alpha_lr")
+# Keys of configs/algo that are not loss arguments (``fixes``: the other groups' values an algo
+# trains with, which run_config checks).
+_NOT_LOSS_ARGUMENTS = ("name", "preset", "alpha_lr", "fixes")
 
 
 def seed_everything(seed: int) -> None:
@@ -43,7 +45,9 @@ def make_task_env(cfg: DictConfig, seed: int, *, train: bool, device: torch.devi
 
     With ``collector.num_envs > 1`` the training env is a ``ParallelEnv`` of that many copies
     (``SerialEnv`` with ``collector.parallel_envs=false``), each with its own perturbation
-    transforms; worker ``i`` is seeded with ``seed + i``.
+    transforms; worker ``i`` is seeded with ``seed + i``. With ``algo.policy_history`` H > 1
+    either env also stacks the last H observations of each episode for the actor
+    (:func:`~torchrl_mtc.modules.with_observation_history`).
     """
     make_one = functools.partial(
         make_env,
@@ -57,11 +61,14 @@ def make_task_env(cfg: DictConfig, seed: int, *, train: bool, device: torch.devi
         **OmegaConf.to_container(cfg.env.options, resolve=True),
     )
     if not train or cfg.collector.num_envs == 1:
-        return make_one()
-    batched = ParallelEnv if cfg.collector.parallel_envs else SerialEnv
-    env = batched(cfg.collector.num_envs, make_one)
-    env.set_seed(seed)
-    return env
+        env = make_one()
+    else:
+        batched = ParallelEnv if cfg.collector.parallel_envs else SerialEnv
+        env = batched(cfg.collector.num_envs, make_one)
+        env.set_seed(seed)
+    return with_observation_history(
+        env, cfg.algo.policy_history, env_suite(cfg.env.family).observation_key
+    )
 
 
 def make_network_spec(cfg: DictConfig, env: EnvBase) -> NetworkSpec:
@@ -72,6 +79,7 @@ def make_network_spec(cfg: DictConfig, env: EnvBase) -> NetworkSpec:
         tuple(env.observation_spec_unbatched[key].shape),
         **OmegaConf.to_container(cfg.network, resolve=True),
         **preset_networks(cfg.algo.preset, cfg.algo.bound_weight),
+        policy_history=cfg.algo.policy_history,
     )
 
 
@@ -92,6 +100,15 @@ def loss_autocast(cfg: DictConfig) -> torch.dtype | None:
     if cfg.precision == "bf16" and cfg.algo.preset in UNREGULARISED_PRESETS:
         return torch.bfloat16
     return None
+
+
+def unstored_keys(cfg: DictConfig, spec: NetworkSpec) -> list[NestedKey]:
+    """The collected entries the replay leaves out: the actor's stacked observations for the
+    ``MTCLoss`` presets, whose loss rebuilds the policy's history from the replay slices (SAC's
+    loss reads them from the replay); none for a policy on the current observation."""
+    if spec.policy_history == 1 or cfg.algo.preset in UNREGULARISED_PRESETS:
+        return []
+    return [spec.actor_observation_key, unravel_key(("next", spec.actor_observation_key))]
 
 
 def make_replay(cfg: DictConfig, spec: NetworkSpec, device: torch.device) -> TensorDictReplayBuffer:

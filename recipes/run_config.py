@@ -1,14 +1,19 @@
 """What ``mtc_sac.py`` accepts: the command line's group options and every config value.
 
 Everything here runs before any work and before the run folder is written; each problem is one
-``ValueError`` naming the key, the value and what is allowed.
+``ValueError`` naming the full key, the value and what is allowed. :func:`config_errors` (which
+``evaluate.py`` uses too) turns it into one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
 
 import importlib.util
+import inspect
 import math
-from collections.abc import Callable
+import os
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -18,20 +23,57 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_mtc.envs import env_suite
 from torchrl_mtc.envs.factory import perturbation_transforms
 from torchrl_mtc.objectives import (
+    HISTORY_POLICY_PRESETS,
+    LEARNED_ALPHA_PRESETS,
     PIXEL_AUXILIARY_PRESETS,
+    PRESETS,
     RPC_ORIG_PRESETS,
     UNREGULARISED_PRESETS,
+    preset_arguments,
     preset_value,
 )
+from torchrl_mtc.training import cpu_has_native_bf16
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 COMPILE_MODES = (None, "default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
 LOGGER_PACKAGES = {"csv": None, "tensorboard": "tensorboard", "wandb": "wandb", "mlflow": "mlflow"}
+#: The exit status of a refused config (the shell's convention for a usage error).
+CONFIG_ERROR_STATUS = 2
 
 # ``${preset:key,default}`` in configs/algo/mtc.yaml: the value the algo's preset fixes, else the default.
 OmegaConf.register_new_resolver(
     "preset", lambda key, default, *, _parent_: preset_value(_parent_.preset, key, default), replace=True
 )
+
+
+@contextmanager
+def config_errors() -> Iterator[None]:
+    """Reports a ``ValueError`` raised inside as its message, one line on stderr, and exit status 2.
+
+    The recipes read and build everything from the config inside it, so a bad value ends the
+    run with the message that names it, not a traceback. With ``HYDRA_FULL_ERROR=1`` the error
+    propagates with its whole traceback, as any other error does.
+    """
+    try:
+        yield
+    except ValueError as error:
+        if os.environ.get("HYDRA_FULL_ERROR") == "1":
+            raise
+        print(error, file=sys.stderr)
+        raise SystemExit(CONFIG_ERROR_STATUS) from None
+
+
+@contextmanager
+def naming(key: str, value: Any) -> Iterator[None]:
+    """Reports a ``ValueError`` or ``TypeError`` raised inside as ``key=value: <its message>``.
+
+    For the checks that library code makes (a perturbation transform's): it names its own
+    argument but not the config key the value came from.
+    """
+    try:
+        yield
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{key}={value!r}: {error}") from error
 
 
 def available_options(group: str, config_dir: Path = CONFIG_DIR) -> list[str]:
@@ -48,6 +90,9 @@ def check_group_choices(arguments: list[str], config_dir: Path = CONFIG_DIR) -> 
     Hydra reports an unknown option of a nested group (``env=dmc/finger_spn``) without listing
     the available ones; this check runs before Hydra and does. Multirun sweeps are checked option
     by option (``algo=mtc,sac``); sweep functions (``choice(...)``, ``glob(...)``) are left to Hydra.
+
+    Raises:
+        ValueError: naming the argument, the unknown option and the available ones.
     """
     groups = {p.name for p in config_dir.iterdir() if p.is_dir()}
     for argument in arguments:
@@ -57,7 +102,10 @@ def check_group_choices(arguments: list[str], config_dir: Path = CONFIG_DIR) -> 
         known = available_options(group, config_dir)
         for option in value.split(","):
             if option not in known:
-                raise SystemExit(f"Unknown {group} {option!r}. Available {group} options: {', '.join(known)}")
+                raise ValueError(
+                    f"{argument}: unknown {group} option {option!r}; available {group} options: "
+                    f"{', '.join(known)}."
+                )
 
 
 def _is_int(value: Any) -> bool:
@@ -104,6 +152,19 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def resolve_precision(name: str, device: torch.device) -> str:
+    """``auto``: bf16 where bfloat16 is fast (CUDA with bf16, a CPU with AMX or AVX512-BF16), else fp32.
+
+    On a CPU without hardware bfloat16 it is emulated and slower than float32 (see the README's
+    speed section); any other name is returned as it is.
+    """
+    if name != "auto":
+        return name
+    if device.type == "cuda":
+        return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
+    return "bf16" if device.type == "cpu" and cpu_has_native_bf16() else "fp32"
+
+
 def check_device(name: str) -> None:
     """Refuses a device this machine does not have (``auto`` picks CUDA when there is one)."""
     if name == "auto":
@@ -118,6 +179,7 @@ def check_device(name: str) -> None:
 
 def validate_config(cfg: DictConfig) -> None:
     """Checks every value of a training config; the first problem raises a ``ValueError``."""
+    _check(cfg, "algo.preset", lambda v: v in PRESETS, f"one of {sorted(PRESETS)}")
     pixels = env_suite(cfg.env.family).pixels
     if cfg.algo.preset in PIXEL_AUXILIARY_PRESETS and not pixels:
         raise ValueError(
@@ -128,9 +190,9 @@ def validate_config(cfg: DictConfig) -> None:
         raise ValueError(f"algo={cfg.algo.name!r} (RPC-Orig) reads states; {cfg.env.name} observes pixels.")
     _non_negative_int(cfg, "seed")
     _check(cfg, "threads", lambda v: v is None or (_is_int(v) and v >= 1), "null (torch's default) or an integer >= 1")
-    for key in ("compile", "cudagraphs", "collector.parallel_envs"):
+    for key in ("compile", "cudagraphs", "collector.parallel_envs", "algo.fixed_alpha"):
         _check(cfg, key, lambda v: isinstance(v, bool), "true or false")
-    _check(cfg, "precision", lambda v: v in ("fp32", "bf16"), "fp32 or bf16")
+    _check(cfg, "precision", lambda v: v in ("fp32", "bf16", "auto"), "fp32, bf16 or auto")
     _check(cfg, "compile_mode", lambda v: v in COMPILE_MODES, f"one of {list(COMPILE_MODES)}")
     check_device(cfg.device)
     if cfg.replay.pin_memory and resolve_device(cfg.device).type != "cuda":
@@ -141,7 +203,7 @@ def validate_config(cfg: DictConfig) -> None:
                 "collector.frames_per_batch", "collector.num_envs", "eval.interval_frames", "eval.episodes",
                 "checkpoint.interval_frames", "checkpoint.keep_last", "logger.interval_frames",
                 "optim.target_update_interval", "optim.utd_ratio", "algo.history_length",
-                "algo.trained_positions",
+                "algo.trained_positions", "algo.policy_history",
                 "network.latent_dim", "network.predictor_lstm_hidden"):
         _positive_int(cfg, key)
     _non_negative_int(cfg, "collector.init_random_frames")
@@ -157,7 +219,10 @@ def validate_config(cfg: DictConfig) -> None:
     _real_in(cfg, "optim.tau", 0.0, 1.0, open_low=True)
     _real_in(cfg, "algo.gamma", 0.0, 1.0)
     if cfg.algo.preset not in UNREGULARISED_PRESETS:
-        _positive_real(cfg, "algo.alpha_init")
+        if cfg.algo.fixed_alpha:
+            _check(cfg, "algo.alpha_init", lambda v: _is_real(v) and v >= 0, "a finite number >= 0")
+        else:
+            _positive_real(cfg, "algo.alpha_init")
         _positive_real(cfg, "algo.alpha_lr")
         _real_in(cfg, "algo.bound_weight", 0.0, 1.0)
         _check(cfg, "algo.target_bound", _is_real, "a finite number")
@@ -165,11 +230,108 @@ def validate_config(cfg: DictConfig) -> None:
     package = LOGGER_PACKAGES[backend]
     if package is not None and importlib.util.find_spec(package) is None:
         raise ValueError(f"logger.backend={backend!r} needs the {package!r} package: pip install {package}.")
-    try:
-        perturbation_transforms(**OmegaConf.to_container(cfg.perturbation, resolve=True))
-    except (TypeError, ValueError) as error:
-        raise ValueError(f"perturbation: {error}") from None
+    _check_perturbation(cfg)
+    _check_preset(cfg)
+    _check_policy_history(cfg)
     _check_consistency(cfg)
+
+
+def _check_perturbation(cfg: DictConfig) -> None:
+    """Each ``perturbation.<key>`` alone (so that an error names its key), then all of them together.
+
+    An error only the combination raises (a duration of 0 for a perturbation that is on) names
+    the keys without which it goes away: those whose default value builds.
+    """
+    perturbation = OmegaConf.to_container(cfg.perturbation, resolve=True)
+    defaults = {name: p.default for name, p in inspect.signature(perturbation_transforms).parameters.items()}
+    for key, value in perturbation.items():
+        if key not in defaults:
+            raise ValueError(f"perturbation.{key}={value!r}: not a perturbation; known: {', '.join(defaults)}.")
+        with naming(f"perturbation.{key}", value):
+            perturbation_transforms(**{key: value})
+    try:
+        perturbation_transforms(**perturbation)
+    except (TypeError, ValueError) as error:
+        involved = [key for key in perturbation if _builds({**perturbation, key: defaults[key]})]
+        named = ", ".join(f"perturbation.{key}={perturbation[key]!r}" for key in involved)
+        raise ValueError(f"{named or f'perturbation={perturbation!r}'}: {error}") from error
+
+
+def _builds(perturbation: dict[str, Any]) -> bool:
+    try:
+        perturbation_transforms(**perturbation)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def _check_preset(cfg: DictConfig) -> None:
+    """What the algo's preset fixes: its loss arguments, its temperature, the groups in ``algo.fixes``."""
+    name = cfg.algo.name
+    for key, value in preset_arguments(cfg.algo.preset).items():
+        _check(cfg, f"algo.{key}", lambda v, fixed=value: v == fixed, f"{value!r}, which algo={name!r} fixes")
+    if cfg.algo.preset in LEARNED_ALPHA_PRESETS:
+        _check(cfg, "algo.fixed_alpha", lambda v: v is False, f"false: algo={name!r} learns its temperature")
+    if cfg.algo.get("fixes") is None:
+        return
+    fixes = OmegaConf.to_container(cfg.algo.fixes, resolve=True)
+    refused = [
+        f"{key}={value!r} ({name} uses {fixed!r})"
+        for key, fixed in _flatten(fixes).items()
+        if (value := _selected(cfg, key)) != fixed
+    ]
+    if refused:
+        raise ValueError(
+            f"algo={name!r} trains with its own {' and '.join(fixes)} settings (algo.fixes); refused: "
+            f"{', '.join(refused)}. Drop these overrides."
+        )
+
+
+def _check_policy_history(cfg: DictConfig) -> None:
+    """``algo.policy_history`` > 1: an algo with a history policy, states, and enough history."""
+    history = cfg.algo.policy_history
+    if history == 1:
+        return
+    key = f"algo.policy_history={history}"
+    if cfg.algo.preset not in HISTORY_POLICY_PRESETS:
+        raise ValueError(
+            f"{key}: algo={cfg.algo.name!r} trains a policy on the current observation; history "
+            f"policies are trained by the presets {list(HISTORY_POLICY_PRESETS)} (algo=mtc_history, "
+            "algo=sac_history). Use algo.policy_history=1."
+        )
+    if env_suite(cfg.env.family).pixels:
+        raise ValueError(
+            f"{key}: {cfg.env.name} observes pixels, already a stack of frames; history policies "
+            "read state vectors. Use algo.policy_history=1."
+        )
+    if cfg.algo.preset not in UNREGULARISED_PRESETS and history > cfg.algo.history_length:
+        raise ValueError(
+            f"{key} is larger than algo.history_length={cfg.algo.history_length}: MTC's policy "
+            "reads its history from the replay slices, which hold algo.history_length steps up to "
+            f"a trained step. Use algo.policy_history <= {cfg.algo.history_length}."
+        )
+    if history > cfg.env.episode_length:
+        raise ValueError(
+            f"{key} is longer than an episode of {cfg.env.name} "
+            f"(env.episode_length={cfg.env.episode_length})."
+        )
+
+
+def _flatten(node: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"network": {"latent_dim": 10}}`` -> ``{"network.latent_dim": 10}``."""
+    flat: dict[str, Any] = {}
+    for key, value in node.items():
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def _selected(cfg: DictConfig, key: str) -> Any:
+    """The plain value of ``key`` (lists as lists), ``None`` where the config has none."""
+    value = OmegaConf.select(cfg, key)
+    return OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value
 
 
 def _check_consistency(cfg: DictConfig) -> None:

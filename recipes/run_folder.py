@@ -14,7 +14,7 @@ from typing import Any
 
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
-from run_config import validate_config
+from run_config import resolve_device, resolve_precision, validate_config
 
 from torchrl_mtc.training import RunLock
 
@@ -94,10 +94,11 @@ def prepare_run(cfg: DictConfig) -> tuple[DictConfig, Path, RunLock]:
         if differences:
             raise ValueError(
                 f"resume={cfg.resume!r}: a resumed run keeps its configuration; only "
-                f"{', '.join(RESUMABLE_KEYS[1:])} may change. Refused:\n  " + "\n  ".join(differences)
-                + f"\nResume it with its own settings: python recipes/mtc_sac.py resume={cfg.resume}"
+                f"{', '.join(RESUMABLE_KEYS[1:])} may change. Refused: {'; '.join(differences)}. "
+                f"Resume it with its own settings: python recipes/mtc_sac.py resume={cfg.resume}"
             )
         validate_config(cfg)
+        cfg.precision = resolve_precision(cfg.precision, resolve_device(cfg.device))
         return cfg, run_dir, RunLock(run_dir).acquire()
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
@@ -105,6 +106,8 @@ def prepare_run(cfg: DictConfig) -> tuple[DictConfig, Path, RunLock]:
     except ValueError:
         _remove_if_unused(run_dir)
         raise
+    # the run's config records what auto chose on this machine
+    cfg.precision = resolve_precision(cfg.precision, resolve_device(cfg.device))
     lock = RunLock(run_dir).acquire()
     OmegaConf.save(cfg, run_dir / CONFIG_FILE, resolve=True)
     OmegaConf.save(OmegaConf.create(overrides), run_dir / OVERRIDES_FILE)

@@ -11,13 +11,23 @@ from torchrl.data import Bounded
 from torchrl.objectives import SoftUpdate
 from torchrl.objectives.sac import compute_rsample_log_prob
 
-from torchrl_mtc.modules import make_critic, make_policy
+from torchrl_mtc.modules import NetworkSpec, make_critic, make_policy
+from torchrl_mtc.objectives import (
+    LEARNED_ALPHA_PRESETS,
+    PIXEL_AUXILIARY_PRESETS,
+    PRESETS,
+    MTCLoss,
+    loss_parameter_groups,
+    make_loss,
+    preset_networks,
+)
 from torchrl_mtc.objectives.lz_sac import LZSACLoss
 from torchrl_mtc.objectives.sequence_priors import (
     ActionSequenceTransformer,
     lz4_compression_bonus,
 )
 from torchrl_mtc.objectives.spac import SPACLoss
+from torchrl_mtc.training import make_optimizers
 
 OBS_DIM, ACTION_DIM, H = 5, 2, 10
 KINDS = ("lz_sac", "spac")
@@ -359,6 +369,48 @@ def test_fixed_alpha_is_a_buffer_that_no_loss_trains():
     assert loss.parameter_groups()["loss_alpha"] == []
     assert "log_alpha" in dict(loss.named_buffers())
     torch.testing.assert_close(loss.alpha, torch.tensor(0.1))
+
+
+def _preset_networks(preset: str):
+    """Small networks of the kind ``preset`` trains (pixels for CURL and SAC-AE)."""
+    torch.manual_seed(0)
+    pixels = preset in PIXEL_AUXILIARY_PRESETS
+    spec = NetworkSpec(
+        "pixels" if pixels else "observation",
+        (9, 32, 32) if pixels else (OBS_DIM,),
+        latent_dim=4,
+        encoder_hidden=(8,),
+        actor_hidden=(8,),
+        critic_hidden=(8,),
+        predictor_lstm_hidden=8,
+        predictor_mlp_hidden=(8,),
+        pixel_trunk={"feature_dim": 8, "num_filters": 4},
+        **preset_networks(preset, 1e-6),
+    )
+    return spec.build(_spec())
+
+
+@pytest.mark.parametrize("preset", sorted(set(PRESETS) - set(LEARNED_ALPHA_PRESETS)))
+def test_every_preset_that_can_fix_alpha_keeps_it_untrained(preset):
+    networks = _preset_networks(preset)
+    learned = make_loss(preset, networks, fixed_alpha=False, alpha_init=0.3, entropy_init=0.2)
+    fixed = make_loss(preset, networks, fixed_alpha=True, alpha_init=0.3, entropy_init=0.2)
+    # MTC's alpha is its total-correlation multiplier (alpha_init); the SAC losses' the temperature
+    key, value = ("loss_tc_alpha", 0.3) if isinstance(fixed, MTCLoss) else ("loss_alpha", 0.2)
+    assert len(loss_parameter_groups(learned)[key]) == 1
+    assert loss_parameter_groups(fixed)[key] == []
+    assert key not in make_optimizers(loss_parameter_groups(fixed), 1e-3)
+    alpha = fixed.alpha if isinstance(fixed, MTCLoss) else fixed.log_alpha.exp()
+    torch.testing.assert_close(alpha, torch.tensor(value))
+    assert not any(p.requires_grad for name, p in fixed.named_buffers() if "alpha" in name)
+
+
+@pytest.mark.parametrize("preset", LEARNED_ALPHA_PRESETS)
+def test_a_preset_that_learns_its_temperature_refuses_fixed_alpha(preset):
+    networks = _preset_networks(preset)
+    assert len(loss_parameter_groups(make_loss(preset, networks, fixed_alpha=False))["loss_alpha"]) == 1
+    with pytest.raises(ValueError, match=f"preset '{preset}' learns its temperature.*fixed_alpha=True"):
+        make_loss(preset, networks, fixed_alpha=True)
 
 
 def test_state_dict_round_trip_reproduces_spac_outputs():

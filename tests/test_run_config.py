@@ -9,9 +9,14 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from torchrl_mtc.objectives import loss_parameter_groups
+from torchrl_mtc.training import make_optimizers
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
-from run_config import check_group_choices, validate_config  # noqa: E402
+import run_config  # noqa: E402
+from mtc_sac_utils import make_loss_module, make_network_spec, make_task_env  # noqa: E402
+from run_config import available_options, check_group_choices, validate_config  # noqa: E402
 from run_folder import config_differences, resumed_config  # noqa: E402
 
 sys.path.remove(str(ROOT / "recipes"))
@@ -23,7 +28,7 @@ def _config(*overrides: str):
 
 
 def test_the_defaults_and_every_algo_validate():
-    for algo in ("mtc", "mtc_noa", "rpc", "sac", "sac_encoder", "lz_sac", "spac", "rpc_orig"):
+    for algo in set(available_options("algo")) - {"curl", "sac_ae"}:
         validate_config(_config(f"algo={algo}"))
     for algo in ("curl", "sac_ae"):
         validate_config(_config(f"algo={algo}", "env=dmc_pixels/finger_spin"))
@@ -49,9 +54,11 @@ def test_presets_fix_their_values_and_tasks_give_theirs():
     "override, message",
     [
         ("collector.total_frames=-100", "collector.total_frames=-100 is not allowed: collector.total_frames must be an integer >= 1"),
-        ("perturbation.mass_scale=0", "perturbation: scale must be finite and > 0, got 0"),
-        ("perturbation.mass_scale=inf", "finite and > 0"),
-        ("perturbation.obs_noise_std=-0.1", "obs_noise_std must be finite and >= 0"),
+        ("perturbation.mass_scale=0", "perturbation.mass_scale=0: scale must be finite and > 0, got 0."),
+        ("perturbation.mass_scale=inf", "perturbation.mass_scale=inf: scale must be finite and > 0"),
+        ("perturbation.mass_scale=[0.5,0]", "perturbation.mass_scale=[0.5, 0]: scale range bounds must be"),
+        ("perturbation.obs_noise_std=-0.1", "perturbation.obs_noise_std=-0.1: obs_noise_std must be finite and >= 0"),
+        ("+perturbation.shake=1", "perturbation.shake=1: not a perturbation; known: obs_noise_std, action_noise_std"),
         ("threads=0", "threads=0 is not allowed: threads must be null (torch's default) or an integer >= 1"),
         ("eval.episodes=0", "eval.episodes=0 is not allowed"),
         ("optim.lr=abc", "optim.lr='abc' is not allowed: optim.lr must be a finite number > 0"),
@@ -66,12 +73,28 @@ def test_presets_fix_their_values_and_tasks_give_theirs():
         ("network.critic_hidden=[]", "network.critic_hidden"),
         ("device=tpu", "device='tpu' is not a torch device"),
         ("env.batch_size=0", "env.batch_size=0 is not allowed"),
+        ("algo.fixed_alpha=yes", "algo.fixed_alpha='yes' is not allowed: algo.fixed_alpha must be true or false"),
+        ("algo.preset=dreamer", "algo.preset='dreamer' is not allowed: algo.preset must be one of ['curl'"),
     ],
 )
 def test_bad_values_are_refused_by_name(override, message):
     with pytest.raises(ValueError) as error:
         validate_config(_config(override))
     assert message in str(error.value)
+
+
+def test_a_perturbation_error_of_keys_together_names_each_of_them(monkeypatch):
+    def transforms(obs_noise_std=0.0, action_noise_std=0.0, mass_scale=None, distractor_dim=0, *, dropped=0.0,
+                   dropped_duration=1):
+        if dropped and dropped_duration < 1:
+            raise ValueError(f"duration must be >= 1, got {dropped_duration}.")
+        return []
+
+    monkeypatch.setattr(run_config, "perturbation_transforms", transforms)
+    validate_config(_config("+perturbation.dropped_duration=0"))  # off: the duration is not used
+    with pytest.raises(ValueError) as error:
+        validate_config(_config("+perturbation.dropped=0.5", "+perturbation.dropped_duration=0"))
+    assert str(error.value) == "perturbation.dropped=0.5, perturbation.dropped_duration=0: duration must be >= 1, got 0."
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has CUDA")
@@ -88,10 +111,80 @@ def test_a_logger_whose_package_is_missing_is_refused():
 
 def test_group_choices_accept_sweeps_and_name_bad_options():
     check_group_choices(["algo=mtc,sac", "seed=0,1,2", "env=dmc/walker_walk", "algo=choice(mtc,sac)"])
-    with pytest.raises(SystemExit, match="Unknown algo 'sacc'.*mtc, mtc_noa, rpc, rpc_orig, sac"):
+    with pytest.raises(ValueError, match="algo=mtc,sacc: unknown algo option 'sacc'; available algo options: .*mtc_noa, rpc, rpc_orig, sac"):
         check_group_choices(["algo=mtc,sacc"])
-    with pytest.raises(SystemExit, match="Unknown env '_state'"):
+    with pytest.raises(ValueError, match="env=_state: unknown env option '_state'"):
         check_group_choices(["env=_state"])
+
+
+def test_a_preset_refuses_a_value_it_fixes_by_its_key():
+    with pytest.raises(ValueError) as error:
+        validate_config(_config("algo=rpc", "algo.history_length=8"))
+    assert str(error.value) == (
+        "algo.history_length=8 is not allowed: algo.history_length must be 1, which algo='rpc' fixes."
+    )
+
+
+def test_rpc_orig_brings_its_network_and_optimiser():
+    cfg = _config("algo=rpc_orig")
+    network = OmegaConf.to_container(cfg.network, resolve=True)
+    assert network["latent_dim"] == 10 and network["actor_hidden"] == [] and network["critic_hidden"] == [256, 256]
+    assert (cfg.optim.lr, cfg.optim.tau, cfg.optim.target_update_interval) == (3e-4, 0.005, 1)
+    validate_config(cfg)
+    # the other algos keep the defaults, and a value it does not fix is still free
+    assert _config("algo=mtc").network.latent_dim == 30 and _config("algo=sac").optim.lr == 1e-4
+    validate_config(_config("algo=rpc_orig", "algo.kl_constraint=0.3", "seed=3"))
+
+
+@pytest.mark.parametrize(
+    "overrides, refused",
+    [
+        (
+            ["network=paper"],
+            "network.latent_dim=30 (rpc_orig uses 10), network.actor_hidden=[1024, 1024] (rpc_orig uses []), "
+            "network.critic_hidden=[1024, 1024] (rpc_orig uses [256, 256])",
+        ),
+        (["network.latent_dim=30"], "network.latent_dim=30 (rpc_orig uses 10)"),
+        (["optim.lr=1e-4", "optim.tau=0.01"], "optim.lr=0.0001 (rpc_orig uses 0.0003), optim.tau=0.01 (rpc_orig uses 0.005)"),
+    ],
+)
+def test_rpc_orig_refuses_a_network_or_optimiser_that_contradicts_its_own(overrides, refused):
+    cfg = _config("algo=rpc_orig", *overrides)
+    assert cfg.network.latent_dim != 10 or cfg.optim.lr != 3e-4  # the command line's group option or value wins
+    with pytest.raises(ValueError) as error:
+        validate_config(cfg)
+    assert str(error.value) == (
+        "algo='rpc_orig' trains with its own network and optim settings (algo.fixes); refused: "
+        f"{refused}. Drop these overrides."
+    )
+
+
+def test_fixed_alpha_is_checked_by_preset():
+    validate_config(_config("algo=lz_sac", "algo.fixed_alpha=true"))
+    validate_config(_config("algo=mtc", "algo.fixed_alpha=true", "algo.alpha_init=0"))  # a fixed multiplier may be 0
+    with pytest.raises(ValueError, match=r"algo.alpha_init=0 is not allowed: algo.alpha_init must be a finite number > 0"):
+        validate_config(_config("algo=mtc", "algo.alpha_init=0"))
+    with pytest.raises(ValueError) as error:
+        validate_config(_config("algo=rpc_orig", "algo.fixed_alpha=true"))
+    assert str(error.value) == (
+        "algo.fixed_alpha=True is not allowed: algo.fixed_alpha must be false: algo='rpc_orig' learns its temperature."
+    )
+
+
+@pytest.mark.parametrize("algo, key", [("lz_sac", "loss_alpha"), ("sac", "loss_alpha"), ("mtc", "loss_tc_alpha")])
+def test_the_recipe_builds_no_optimizer_for_a_fixed_alpha(algo, key):
+    def build(*overrides: str):
+        cfg = _config(f"algo={algo}", "network=tiny", *overrides)
+        env = make_task_env(cfg, 0, train=True)
+        loss = make_loss_module(cfg, make_network_spec(cfg, env).build(env.action_spec_unbatched), env)
+        env.close()
+        return loss, make_optimizers(loss_parameter_groups(loss), cfg.optim.lr, cfg.algo.get("alpha_lr"))
+
+    loss, optimizers = build("algo.fixed_alpha=true")
+    assert key not in optimizers
+    alpha = loss.alpha if key == "loss_tc_alpha" else loss.log_alpha.exp()
+    torch.testing.assert_close(alpha, torch.tensor(1e-6 if key == "loss_tc_alpha" else 0.1))
+    assert key in build()[1]
 
 
 def test_a_resume_lists_only_what_the_command_line_changed():
@@ -116,4 +209,16 @@ def test_trained_positions_split_the_batch_into_whole_slices():
     with pytest.raises(ValueError, match="env.batch_size=256 transitions per update is not a multiple of algo.trained_positions=7"):
         validate_config(_config("algo.trained_positions=7"))
     with pytest.raises(ValueError, match="precision='fp16' is not allowed"):
+        validate_config(_config("precision=fp16"))
+
+
+def test_precision_auto_picks_bf16_only_where_this_machine_has_it_in_hardware():
+    from torchrl_mtc.training import cpu_has_native_bf16
+
+    validate_config(_config("precision=auto"))
+    cpu = torch.device("cpu")
+    assert run_config.resolve_precision("auto", cpu) == ("bf16" if cpu_has_native_bf16() else "fp32")
+    assert run_config.resolve_precision("fp32", cpu) == "fp32"
+    assert run_config.resolve_precision("bf16", cpu) == "bf16"
+    with pytest.raises(ValueError, match="precision='fp16' is not allowed: precision must be fp32, bf16 or auto"):
         validate_config(_config("precision=fp16"))

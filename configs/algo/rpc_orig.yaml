@@ -1,10 +1,16 @@
 # RPC-Orig (Eysenbach et al., NeurIPS 2021), states only: the authors' TF-Agents RPC as RPCLoss on
-# its own networks; run it with network=rpc_orig (latent 10, linear policy; docs/rpc.md). The preset
-# fixes history_length = 1. The original also used Adam lr 3e-4 everywhere and tau 0.005 every
-# update (optim.lr=3e-4 optim.tau=0.005 optim.target_update_interval=1).
+# its own networks (docs/rpc.md). It brings RPC's network (network/rpc_orig.yaml: latent 10, linear
+# policy) and the original's optimiser (optim/rpc_orig.yaml: Adam 3e-4 everywhere, tau 0.005 every
+# update) in place of the defaults; `fixes` holds a copy of both, and the recipe refuses a run whose
+# network or optim differs from it (network=paper, network.latent_dim=30, optim.lr=1e-4, ...), naming
+# each key. The preset fixes history_length = 1.
 defaults:
   - mtc
+  - /network@fixes.network: rpc_orig
+  - /optim@fixes.optim: rpc_orig
   - _self_
+  - override /network@_global_.network: rpc_orig
+  - override /optim@_global_.optim: rpc_orig
 
 name: rpc_orig
 preset: rpc_orig

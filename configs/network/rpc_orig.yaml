@@ -1,5 +1,5 @@
 # RPC-Orig's sizes (google-research rpc/): encoder 256-256 -> latent 10, a linear policy on the
-# latent, critic 256 x 2, residual predictor 256 x 2
+# latent, critic 256 x 2, residual predictor 256 x 2; algo=rpc_orig selects it
 defaults:
   - paper
   - _self_

@@ -20,6 +20,7 @@ from torchrl_mtc.modules._layers import (
     mlp,
 )
 from torchrl_mtc.modules.encoder import DetachedTrunk, GaussianEncoder
+from torchrl_mtc.modules.history import LATENT_HISTORY_KEY, HistoryEncoder
 from torchrl_mtc.modules.predictors import ActionPredictor, LatentDynamicsPredictor
 
 
@@ -69,6 +70,17 @@ def make_policy(
     return _tanh_gaussian_actor(head, action_spec, action_key)
 
 
+def latent_policy(
+    latent_dim: int, action_spec: TensorSpec, hidden: Sequence[int], history: int = 1
+) -> ProbabilisticActor:
+    r"""MTC's policy: :math:`\pi_\phi(a_t \mid z_t)` on ``"z"`` for ``history=1``, else
+    :math:`\pi_\phi(a_t \mid z_{t-H+1}, \dots, z_t)` on the ``"latent_history"`` of H latents."""
+    check_positive_int("policy_history", history)
+    if history == 1:
+        return make_policy(latent_dim, action_spec, hidden)
+    return make_policy(history * latent_dim, action_spec, hidden, z_key=LATENT_HISTORY_KEY)
+
+
 def _tanh_gaussian_actor(
     params_module: TensorDictModuleBase, action_spec: TensorSpec, action_key: NestedKey
 ) -> ProbabilisticActor:
@@ -85,14 +97,23 @@ def _tanh_gaussian_actor(
     )
 
 
-def make_actor(encoder: GaussianEncoder, policy: ProbabilisticActor) -> ProbabilisticActor:
+def make_actor(
+    encoder: GaussianEncoder, policy: ProbabilisticActor, *, history: int = 1
+) -> ProbabilisticActor:
     """The observation -> action actor used for collection: ``encoder`` then ``policy``.
 
     It shares its parameters with both; under ``ExplorationType.DETERMINISTIC`` it uses the
-    encoder's mean and the policy's mean.
+    encoder's mean and the policy's mean. With ``history > 1`` it reads the stacked last
+    ``history`` observations (``"observation_history"``,
+    :func:`~torchrl_mtc.modules.history.with_observation_history`) and the policy the latents of
+    each (:class:`~torchrl_mtc.modules.history.HistoryEncoder`; ``policy`` must read
+    ``history * latent_dim`` features).
     """
+    check_positive_int("history", history)
     head = policy.module[0]
     action_key = policy.dist_sample_keys[0]
+    if history > 1:
+        encoder = HistoryEncoder(encoder, history, out_key=policy.in_keys[0])
     return _tanh_gaussian_actor(TensorDictSequential(encoder, head), policy.spec[action_key], action_key)
 
 
@@ -200,12 +221,18 @@ def make_mtc_networks(
     encoder_in_features: int | None = None,
     observation_key: NestedKey = "observation",
     critic: ValueOperator | None = None,
+    policy_history: int = 1,
 ) -> MTCNetworks:
-    """Builds encoder, policy, collection actor, critic and predictors with the paper's sizes.
+    r"""Builds encoder, policy, collection actor, critic and predictors with the paper's sizes.
 
     ``observation_dim`` is the size of the flat ``observation_key`` entry. For other
     observations (pixels) pass the encoder's ``encoder_trunk`` with its output size
     ``encoder_in_features`` and a ``critic``; ``observation_dim`` may then be ``None``.
+
+    ``policy_history`` H > 1 builds a history policy :math:`\pi(a_t \mid z_{t-H+1}, \dots,
+    z_t)` on the ``"latent_history"`` of H latents; the actor reads the last H observations
+    stacked (``history_key(observation_key)``, :mod:`torchrl_mtc.modules.history`). The critic
+    reads the current observation either way.
 
     Examples:
         >>> from torchrl.data import Bounded
@@ -224,13 +251,13 @@ def make_mtc_networks(
         in_key=observation_key,
         trunk=encoder_trunk,
     )
-    policy = make_policy(latent_dim, action_spec, actor_hidden)
+    policy = latent_policy(latent_dim, action_spec, actor_hidden, policy_history)
     if critic is None:
         critic = make_critic(observation_dim, action_dim, critic_hidden, observation_key=observation_key)
     return MTCNetworks(
         encoder=encoder,
         policy=policy,
-        actor=make_actor(encoder, policy),
+        actor=make_actor(encoder, policy, history=policy_history),
         qvalue=critic,
         dynamics_predictor=LatentDynamicsPredictor(
             latent_dim, action_dim, predictor_lstm_hidden, predictor_mlp_hidden

@@ -9,6 +9,9 @@ policy is rebuilt from its file alone.
 The observation decides the architecture: a flat vector (``[D]``) feeds the encoder and the
 critic directly; an image stack (``[3 * frames, size, size]``) goes through the SAC-AE
 convolutional trunk that the critic trains and the encoder reads (``pixel_trunk`` sizes).
+``policy_history`` H > 1 (state vectors) makes the actor read the last H observations of its
+episode (:mod:`torchrl_mtc.modules.history`); :meth:`NetworkSpec.stack_history` gives an env
+the stacking the actor needs.
 """
 
 from __future__ import annotations
@@ -17,19 +20,22 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from tensordict.utils import NestedKey
 from torchrl.data import TensorSpec
+from torchrl.envs import EnvBase
 from torchrl.modules import ProbabilisticActor
 
 from torchrl_mtc.modules._layers import check_positive_int
 from torchrl_mtc.modules.actor_critic import (
     MTCNetworks,
+    latent_policy,
     make_actor,
     make_critic,
     make_mtc_networks,
-    make_policy,
     make_sac_actor,
 )
 from torchrl_mtc.modules.encoder import DetachedTrunk, GaussianEncoder
+from torchrl_mtc.modules.history import history_key, with_observation_history
 
 #: The network families a spec builds (see ``NetworkSpec.architecture``).
 ARCHITECTURES = ("mtc", "sac", "rpc")
@@ -66,6 +72,12 @@ class NetworkSpec:
             residual predictor of sizes ``predictor_mlp_hidden``; states only).
         dynamics_predictor, action_predictor: whether to build each predictor.
         pixel_trunk: trunk sizes, used when the observation is an image stack.
+        policy_history: H, the observations the actor reads: the current one (1, the paper's
+            policies), or the last H of its episode, zero-padded at its start, stacked under
+            :attr:`actor_observation_key` (the appendix's history-based ablations): MTC's
+            policy reads the encoder's latents of the H observations, plain SAC's MLP the H
+            observations. The critic reads the current observation. State vectors only, and
+            not ``"rpc"``.
 
     Examples:
         >>> from torchrl.data import Bounded
@@ -91,6 +103,7 @@ class NetworkSpec:
     dynamics_predictor: bool = True
     action_predictor: bool = True
     pixel_trunk: PixelTrunkSizes = field(default_factory=PixelTrunkSizes)
+    policy_history: int = 1
 
     def __post_init__(self) -> None:
         for name in ("observation_shape", "encoder_hidden", "actor_hidden", "critic_hidden", "predictor_mlp_hidden"):
@@ -120,11 +133,34 @@ class NetworkSpec:
             )
         if self.architecture == "rpc" and self.is_pixels:
             raise ValueError("architecture='rpc' (RPC-Orig) reads state vectors, not pixels.")
+        check_positive_int("policy_history", self.policy_history)
+        if self.policy_history > 1 and (self.is_pixels or self.architecture == "rpc"):
+            raise ValueError(
+                f"policy_history={self.policy_history} stacks state vectors for the MTC and SAC "
+                f"actors; observation {self.observation_key!r} of shape "
+                f"{list(self.observation_shape)} with architecture={self.architecture!r} takes "
+                "policy_history=1."
+            )
 
     @property
     def is_pixels(self) -> bool:
         """Whether the observation is a stack of images (and a convolutional trunk is built)."""
         return len(self.observation_shape) == 3
+
+    @property
+    def actor_observation_key(self) -> NestedKey:
+        """The entry the actor reads: the observation, or its stacked last ``policy_history``."""
+        if self.policy_history == 1:
+            return self.observation_key
+        return history_key(self.observation_key)
+
+    def stack_history(self, env: EnvBase) -> EnvBase:
+        """``env`` with the observation stacking the actor reads (``env`` itself for H = 1).
+
+        The training and evaluation envs of a history policy go through it, so that the actor
+        sees the same stack wherever it acts.
+        """
+        return with_observation_history(env, self.policy_history, self.observation_key)
 
     @property
     def frame_stack(self) -> int | None:
@@ -171,7 +207,11 @@ class NetworkSpec:
                 observation_key=self.observation_key,
             )
         return make_mtc_networks(
-            self.observation_shape[0], action_spec, **sizes, observation_key=self.observation_key
+            self.observation_shape[0],
+            action_spec,
+            **sizes,
+            observation_key=self.observation_key,
+            policy_history=self.policy_history,
         )
 
     def build_actor(self, action_spec: TensorSpec) -> ProbabilisticActor:
@@ -196,7 +236,8 @@ class NetworkSpec:
         encoder = GaussianEncoder(
             features, self.latent_dim, self.encoder_hidden, in_key=self.observation_key, trunk=trunk
         )
-        return make_actor(encoder, make_policy(self.latent_dim, action_spec, self.actor_hidden))
+        policy = latent_policy(self.latent_dim, action_spec, self.actor_hidden, self.policy_history)
+        return make_actor(encoder, policy, history=self.policy_history)
 
     def _trunk(self) -> tuple[DetachedTrunk | None, int]:
         """A new detached pixel trunk and its feature size, or ``(None, observation size)``."""
@@ -218,7 +259,11 @@ class NetworkSpec:
         self, action_spec: TensorSpec, trunk: DetachedTrunk | None, features: int
     ) -> ProbabilisticActor:
         return make_sac_actor(
-            features, action_spec, self.actor_hidden, observation_key=self.observation_key, trunk=trunk
+            self.policy_history * features,
+            action_spec,
+            self.actor_hidden,
+            observation_key=self.actor_observation_key,
+            trunk=trunk,
         )
 
     def _build_plain_sac(self, action_spec: TensorSpec) -> MTCNetworks:

@@ -4,6 +4,8 @@ from torchrl_mtc.objectives.curl import CURLLoss
 from torchrl_mtc.objectives.lz_sac import LZSACLoss
 from torchrl_mtc.objectives.mtc import MTCLoss, gaussian_log_prob, scale_gradient
 from torchrl_mtc.objectives.presets import (
+    HISTORY_POLICY_PRESETS,
+    LEARNED_ALPHA_PRESETS,
     PIXEL_AUXILIARY_PRESETS,
     PRESETS,
     RPC_ORIG_PRESETS,
@@ -32,6 +34,8 @@ from torchrl_mtc.objectives.sequence_priors import (
 from torchrl_mtc.objectives.spac import SPACLoss
 
 __all__ = [
+    "HISTORY_POLICY_PRESETS",
+    "LEARNED_ALPHA_PRESETS",
     "PIXEL_AUXILIARY_PRESETS",
     "PRESETS",
     "RPC_ORIG_PRESETS",

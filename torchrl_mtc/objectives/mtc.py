@@ -23,6 +23,7 @@ from torchrl.objectives.utils import ValueEstimators, _reduce, distance_loss
 from torchrl.objectives.value import TD0Estimator
 
 from torchrl_mtc.modules.encoder import GaussianEncoder
+from torchrl_mtc.modules.history import window_latents
 from torchrl_mtc.modules.predictors import ActionPredictor, LatentDynamicsPredictor
 from torchrl_mtc.objectives._common import TwinCriticMixin, resolve_target_entropy
 
@@ -154,6 +155,15 @@ class MTCLoss(TwinCriticMixin, LossModule):
     the gradient of the unfused losses; ``fused_predictor_pass=False`` runs the predictors twice
     so that every key moves only its own parameter group.
 
+    **History policy.** With ``policy_history`` :math:`H_\pi > 1` the policy reads the latents
+    of the last :math:`H_\pi` steps, :math:`\pi_\phi(\cdot \mid z_{t-H_\pi+1}, \dots, z_t)`
+    (the appendix's MTC-history), and every :math:`\pi(\cdot \mid s_t)` above stands for it.
+    They are the slice's latents, the samples the bound reads, so the encoder keeps its
+    per-state meaning; a step before the slice's first (its episode had not started: with
+    :math:`H_\pi \le H` a full slice holds every window) takes a sample of
+    :math:`f_\theta(z \mid 0)`, as the actor encodes the zero padding of its stacked
+    observations (:class:`~torchrl_mtc.modules.history.HistoryEncoder`).
+
     Args:
         encoder: the state encoder (``GaussianEncoder``), observation -> z.
         policy: a ``ProbabilisticActor`` acting on the encoder's ``z`` (``make_policy``).
@@ -167,6 +177,9 @@ class MTCLoss(TwinCriticMixin, LossModule):
             Default 8.
         trained_positions (int): K, the steps each slice trains; the slices have
             ``H + K - 1`` steps. Default 1: the last real step, with ``[B, H]`` slices.
+        policy_history (int): :math:`H_\pi`, the latents the policy reads, at most
+            ``history_length``; a policy on ``policy_history * dz`` features (``make_mtc_networks(
+            policy_history=...)``). Default 1: :math:`\pi(a_t \mid z_t)`, the paper's.
         bound_weight (float): m in [0, 1]. Default 1e-6 (paper, states).
         target_bound (float): :math:`I_p`. Default -7.0.
         alpha_init (float): initial total-correlation multiplier. Default 1e-6.
@@ -257,6 +270,7 @@ class MTCLoss(TwinCriticMixin, LossModule):
         *,
         history_length: int = 8,
         trained_positions: int = 1,
+        policy_history: int = 1,
         bound_weight: float = 1e-6,
         target_bound: float = -7.0,
         alpha_init: float = 1e-6,
@@ -275,6 +289,7 @@ class MTCLoss(TwinCriticMixin, LossModule):
         _check_arguments(
             history_length=history_length,
             trained_positions=trained_positions,
+            policy_history=policy_history,
             bound_weight=bound_weight,
             alpha_init=alpha_init,
             fixed_alpha=fixed_alpha,
@@ -308,6 +323,7 @@ class MTCLoss(TwinCriticMixin, LossModule):
 
         self.history_length = history_length
         self.trained_positions = trained_positions
+        self.policy_history = policy_history
         self.precision = precision
         self.bound_weight = bound_weight
         self.target_bound = target_bound
@@ -650,10 +666,11 @@ class MTCLoss(TwinCriticMixin, LossModule):
         \mathcal N(0, I)`, for the T observations of each slice and the next observation
         :math:`s_{t+1}` of each trained step t (``("next", obs)`` at t: no assumption that it
         is the slice's :math:`s_{t+1}`); then :math:`\tilde a_t \sim \pi(\cdot \mid z_t)` and
-        :math:`a' \sim \pi(\cdot \mid z_{t+1})`, all reparameterised and drawn in full
-        precision from the networks' (possibly bfloat16) outputs.
+        :math:`a' \sim \pi(\cdot \mid z_{t+1})` (on the windows of :meth:`_policy_latents`
+        for a history policy), all reparameterised and drawn in full precision from the
+        networks' (possibly bfloat16) outputs.
         """
-        batch, length = tensordict.batch_size
+        length = tensordict.batch_size[1]
         observation_key = self.encoder.in_keys[0]
         observations = torch.cat(
             [tensordict.get(observation_key), transition.get(_next(observation_key))], dim=1
@@ -663,9 +680,9 @@ class MTCLoss(TwinCriticMixin, LossModule):
         z_loc, z_scale = _float32(z_loc), _float32(z_scale)
         z = z_loc + z_scale * torch.randn_like(z_loc)
         z_history, z_next = z[:, :length], z[:, length:]
-        z_now = z_history[torch.arange(batch, device=steps.device).unsqueeze(-1), steps]
         latents = TensorDict(
-            {self.policy.in_keys[0]: torch.stack([z_now, z_next])}, [2, *steps.shape]
+            {self.policy.in_keys[0]: self._policy_latents(z_history, z_next, steps, observations)},
+            [2, *steps.shape],
         )
         with set_exploration_type(ExplorationType.RANDOM):
             with self._autocast():
@@ -684,6 +701,33 @@ class MTCLoss(TwinCriticMixin, LossModule):
             next_log_prob=next_log_prob,
             distribution=distribution,
         )
+
+    def _policy_latents(
+        self, z_history: Tensor, z_next: Tensor, steps: Tensor, observations: Tensor
+    ) -> Tensor:
+        r"""The policy's input at :math:`s_t` and at :math:`s_{t+1}`, ``[2, B, K, H_\pi dz]``.
+
+        :math:`z_t` and :math:`z_{t+1}` for ``policy_history=1``; else the windows
+        :math:`[z_{t-H_\pi+1}, \dots, z_t]` and :math:`[z_{t-H_\pi+2}, \dots, z_{t+1}]` of the
+        slice's latents, a step before the slice's first standing in with a fresh sample
+        :math:`\mu_\theta(0) + \sigma_\theta(0)\,\epsilon` of the encoder at the zero
+        observation (the actor's zero padding; one encoder call on one zero observation).
+        """
+        batch = z_history.shape[0]
+        if self.policy_history == 1:
+            z_now = z_history[torch.arange(batch, device=steps.device).unsqueeze(-1), steps]
+            return torch.stack([z_now, z_next])
+        with self._autocast():
+            pad_loc, pad_scale = self.encoder.distribution_params(
+                observations.new_zeros(observations.shape[2:])
+            )
+        pad_loc, pad_scale = _float32(pad_loc), _float32(pad_scale)
+        noise = torch.randn(
+            batch, self.policy_history - 1, pad_loc.shape[-1], device=pad_loc.device
+        )
+        now = window_latents(z_history, pad_loc + pad_scale * noise, steps, self.policy_history)
+        latent_dim = z_next.shape[-1]
+        return torch.stack([now, torch.cat([now[..., latent_dim:], z_next], dim=-1)])
 
     def _bound(
         self,
@@ -937,6 +981,7 @@ def _check_arguments(
     *,
     history_length: int,
     trained_positions: int,
+    policy_history: int,
     bound_weight: float,
     alpha_init: float,
     fixed_alpha: bool,
@@ -949,9 +994,17 @@ def _check_arguments(
     for name, value in (
         ("history_length", history_length),
         ("trained_positions", trained_positions),
+        ("policy_history", policy_history),
     ):
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {value!r}.")
+    if policy_history > history_length:
+        raise ValueError(
+            f"policy_history={policy_history} is larger than history_length={history_length}: "
+            "the policy reads the latents of the last policy_history steps of each replay slice, "
+            f"which holds history_length steps up to a trained step. Use policy_history <= "
+            f"{history_length}."
+        )
     if not 0.0 <= bound_weight <= 1.0:
         raise ValueError(f"bound_weight (m) must lie in [0, 1], got {bound_weight!r}.")
     if fixed_alpha and alpha_init < 0:

@@ -44,11 +44,18 @@ PIXEL_AUXILIARY_PRESETS = ("curl", "sac_ae")
 RPC_ORIG_PRESETS = ("rpc_orig",)
 #: The presets without MTC's total-correlation multiplier and history predictors.
 UNREGULARISED_PRESETS = (*SAC_PRESETS, *SEQUENCE_PRIOR_PRESETS, *PIXEL_AUXILIARY_PRESETS, *RPC_ORIG_PRESETS)
+#: The presets that train a history policy (``policy_history > 1``, the appendix's MTC-history and
+#: SAC-history): the ``MTCLoss`` ones, and SAC on a stacked observation.
+HISTORY_POLICY_PRESETS = ("mtc", "mtc_noa", "rpc", *SAC_PRESETS)
+#: The presets whose loss always learns its temperature: ``RPCLoss``, like the original's SAC, has
+#: no fixed alpha, so they refuse ``fixed_alpha=True``.
+LEARNED_ALPHA_PRESETS = RPC_ORIG_PRESETS
 
 _SAC_ARGUMENTS = {
     "history_length",
     "gamma",
     "entropy_init",
+    "fixed_alpha",
     "target_entropy",
     "loss_function",
     "reduction",
@@ -62,7 +69,6 @@ _SAC_IGNORED_ARGUMENTS = {
     "bound_weight",
     "target_bound",
     "alpha_init",
-    "fixed_alpha",
     "fused_predictor_pass",
     "stored_action_bound",
 }
@@ -129,8 +135,21 @@ def make_loss(preset: str, networks: MTCNetworks | RPCNetworks, **arguments: Any
     and :class:`SACAELoss` on plain SAC pixel networks (``docs/pixel_baselines.md``); ``rpc_orig``
     :class:`RPCLoss` on RPC's networks (``docs/rpc.md``).
 
+    ``fixed_alpha=True`` keeps the loss's alpha at its initial value, untrained (no parameter
+    group): MTC's total-correlation multiplier at ``alpha_init`` for the ``MTCLoss`` presets, the
+    temperature at ``entropy_init`` for the SAC-based ones; ``rpc_orig`` learns its temperature
+    and refuses it (:data:`LEARNED_ALPHA_PRESETS`).
+
+    ``policy_history`` (default 1) is the number of observations the networks' policy reads
+    (``NetworkSpec(policy_history=...)``): ``MTCLoss`` builds the policy's latent windows from
+    its slices with it; SAC's actor reads the stacked observations the replay stores, so
+    ``sac`` and ``sac_encoder`` need nothing more. The other presets take 1
+    (:data:`HISTORY_POLICY_PRESETS`).
+
     Raises:
-        ValueError: if an argument contradicts a value the preset fixes.
+        ValueError: if an argument contradicts a value the preset fixes, ``rpc_orig`` is asked
+            for a fixed temperature, or a preset outside :data:`HISTORY_POLICY_PRESETS` for
+            ``policy_history > 1``.
 
     Examples:
         >>> from torchrl.data import Bounded
@@ -150,6 +169,17 @@ def make_loss(preset: str, networks: MTCNetworks | RPCNetworks, **arguments: Any
             raise ValueError(
                 f"preset {preset!r} fixes {key}={value!r}; got {key}={arguments[key]!r}."
             )
+    if preset in LEARNED_ALPHA_PRESETS and arguments.get("fixed_alpha"):
+        raise ValueError(
+            f"preset {preset!r} learns its temperature (its loss has no fixed alpha); got "
+            "fixed_alpha=True. Use fixed_alpha=False."
+        )
+    policy_history = arguments.pop("policy_history", 1)
+    if policy_history != 1 and preset not in HISTORY_POLICY_PRESETS:
+        raise ValueError(
+            f"preset {preset!r} trains a policy on the current observation; got "
+            f"policy_history={policy_history!r}. History policies: {list(HISTORY_POLICY_PRESETS)}."
+        )
     arguments = {**arguments, **fixed}
     if preset in RPC_ORIG_PRESETS:
         return _rpc_orig_loss(networks, arguments)
@@ -165,6 +195,7 @@ def make_loss(preset: str, networks: MTCNetworks | RPCNetworks, **arguments: Any
         networks.qvalue,
         networks.dynamics_predictor,
         networks.action_predictor,
+        policy_history=policy_history,
         **arguments,
     )
 
@@ -179,6 +210,7 @@ def _sac_loss(networks: MTCNetworks, arguments: dict[str, Any]) -> SACLoss:
         num_qvalue_nets=2,
         loss_function=arguments.get("loss_function", "l2"),
         alpha_init=arguments.get("entropy_init", 0.1),
+        fixed_alpha=arguments.get("fixed_alpha", False),
         target_entropy=arguments.get("target_entropy", "auto"),
         action_spec=arguments.get("action_spec"),
         reduction=arguments.get("reduction", "mean"),
@@ -194,6 +226,7 @@ _SEQUENCE_PRIOR_ARGUMENTS = {
     "resolution",
     "gamma",
     "entropy_init",
+    "fixed_alpha",
     "target_entropy",
     "loss_function",
     "reduction",
@@ -223,6 +256,7 @@ def _sequence_prior_loss(
     common = {
         "history_length": arguments["history_length"],
         "alpha_init": arguments.get("entropy_init", 0.1),
+        "fixed_alpha": arguments.get("fixed_alpha", False),
         "target_entropy": arguments.get("target_entropy", "auto"),
         "action_spec": arguments.get("action_spec"),
         "loss_function": arguments.get("loss_function", "l2"),
@@ -267,6 +301,7 @@ def _pixel_auxiliary_loss(
         "trunk_tau": arguments.get("trunk_tau", 0.05),
         "loss_function": arguments.get("loss_function", "l2"),
         "alpha_init": arguments.get("entropy_init", 0.1),
+        "fixed_alpha": arguments.get("fixed_alpha", False),
         "target_entropy": arguments.get("target_entropy", "auto"),
         "action_spec": arguments.get("action_spec"),
         "reduction": reduction,
@@ -294,6 +329,7 @@ _RPC_ORIG_ARGUMENTS = {
     "min_lambda",
     "max_lambda",
     "entropy_init",
+    "fixed_alpha",
     "target_entropy",
     "reward_scale",
     "gamma",
@@ -340,7 +376,7 @@ def loss_parameter_groups(loss: LossModule) -> dict[str, list[nn.Parameter]]:
         return {
             "loss_qvalue": [*loss.qvalue_network_params.values(True, True), *shared],
             "loss_actor": [p for p in actor if id(p) not in shared_ids],
-            "loss_alpha": [loss.log_alpha],
+            "loss_alpha": [] if loss.fixed_alpha else [loss.log_alpha],
         }
     raise TypeError(
         f"no parameter grouping known for {type(loss).__name__}; use MTCLoss, SACLoss, "

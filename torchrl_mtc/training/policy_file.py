@@ -4,6 +4,11 @@ It holds plain tensors, numbers and strings only and loads with ``weights_only=T
 policy received from someone else cannot run code. The evaluation recipe needs nothing else:
 no training config, no checkpoint. Training checkpoints embed the same payload, so the actor of
 a checkpoint loads the same way.
+
+The :class:`NetworkSpec` says which observations the actor reads, its ``policy_history``
+included: an evaluation env built for a history policy stacks them with
+:meth:`NetworkSpec.stack_history`. Files written before that field existed load with
+``policy_history=1``, the policies they hold.
 """
 
 from __future__ import annotations

@@ -132,9 +132,9 @@ class UpdateStep:
         if compile:
             warnings.warn(
                 "compile=True on a CPU: the compiled update measured slower than the eager one "
-                "(MTC, K = 8: 1.9x slower on an AMX CPU; SAC: 1.3x), after a warm-up of one to two "
-                "minutes; see the README's speed section. torch.compile and CUDA graphs are GPU "
-                "features here.",
+                "(MTC, K = 8: 1.9x slower in bf16 on an AMX CPU, 1.3x in fp32 on an AVX512 one; "
+                "SAC: 1.2-1.3x) after a warm-up of about two minutes; see the README's speed "
+                "section. torch.compile and CUDA graphs are GPU features here.",
                 stacklevel=3,
             )
         if bf16 and not cpu_has_native_bf16():
