@@ -101,6 +101,17 @@ def _write_csv(path: Path, rows: Sequence[Mapping], columns: Sequence[str]) -> N
         writer.writerows(rows)
 
 
+def run_folders(root: Path) -> list[Path]:
+    """Every folder under ``root`` with a ``config.yaml`` and a ``metrics.csv``, evaluated or not."""
+    return [path.parent for path in sorted(root.rglob("config.yaml")) if (path.parent / "metrics.csv").exists()]
+
+
+def _task_name(config) -> str:
+    """The run's task; runs trained with distractors count as their own task."""
+    distractors = OmegaConf.select(config, "perturbation.distractor_dim", default=0) or 0
+    return config.env.name + (f" ({distractors} distractors)" if distractors else "")
+
+
 def find_runs(root: Path, frames: int | None = None) -> list[Run]:
     """The runs under ``root``: folders with ``config.yaml`` and an evaluated ``metrics.csv``.
 
@@ -108,11 +119,8 @@ def find_runs(root: Path, frames: int | None = None) -> list[Run]:
     are left out, with a note) and its learning curve stops there.
     """
     runs = []
-    for config_path in sorted(root.rglob("config.yaml")):
-        folder = config_path.parent
-        if not (folder / "metrics.csv").exists():
-            continue
-        config = OmegaConf.load(config_path)
+    for folder in run_folders(root):
+        config = OmegaConf.load(folder / "config.yaml")
         evaluated = [row for row in _read_csv(folder / "metrics.csv") if row.get("eval_return")]
         if frames is not None:
             evaluated = [row for row in evaluated if int(row["frames"]) <= frames]
@@ -122,8 +130,7 @@ def find_runs(root: Path, frames: int | None = None) -> list[Run]:
         if not evaluated:
             print(f"skipping {folder}: metrics.csv has no evaluation yet", file=sys.stderr)
             continue
-        distractors = OmegaConf.select(config, "perturbation.distractor_dim", default=0) or 0
-        task = config.env.name + (f" ({distractors} distractors)" if distractors else "")
+        task = _task_name(config)
         success = evaluated[-1].get("eval_success")
         runs.append(
             Run(
@@ -455,7 +462,7 @@ def write_learning_curves(runs: Sequence[Run], out: Path, confidence: float) -> 
     _write_csv(out / "learning_curves.csv", rows, ("task", "method", "frames", "mean", "ci", "seeds"))
 
 
-def write_dual(runs: Sequence[Run], out: Path, confidence: float) -> None:
+def write_dual(folders: Sequence[Path], out: Path, confidence: float, frames: int | None = None) -> None:
     """The total-correlation dual of every regularised run: ``dual.csv``, ``dual_rates.csv``, ``dual.png``.
 
     Adam moves log alpha by about its learning rate per update while the sign of its gradient
@@ -465,24 +472,26 @@ def write_dual(runs: Sequence[Run], out: Path, confidence: float) -> None:
     ``ln(alpha_t / alpha_init) / (alpha_lr * t)`` over its logged rows, and the first frame at
     which its bound reached I_p; ``dual.csv`` the mean bound and alpha over seeds at each logged
     frame, with the ceiling ``alpha_init * exp(alpha_lr * t)``; ``dual.png`` draws every task and
-    method, the bound as its gap to I_p.
+    method, the bound as its gap to I_p. It reads the training logs only, so a run counts before
+    its first evaluation; ``frames`` stops each log there.
     """
     logs: dict[tuple[str, str], dict[int, dict[int, tuple[float, float, float]]]] = defaultdict(dict)
     settings: dict[tuple[str, str], tuple[float, float, float]] = {}
     rates = []
-    for run in runs:
-        config = OmegaConf.load(run.folder / "config.yaml")
+    for folder in folders:
+        config = OmegaConf.load(folder / "config.yaml")
         rows = [
-            row for row in _read_csv(run.folder / "metrics.csv")
+            row for row in _read_csv(folder / "metrics.csv")
             if row.get("alpha") and row.get("bound") and 0 < int(row["updates"])
-            and int(row["frames"]) <= run.frames
+            and (frames is None or int(row["frames"]) <= frames)
         ]
         if not rows or "alpha_lr" not in config.algo:
             continue
+        task, method, seed = _task_name(config), config.algo.name, int(config.seed)
         alpha_init, alpha_lr = float(config.algo.alpha_init), float(config.algo.alpha_lr)
         target = float(config.algo.target_bound)
-        settings[run.task, run.method] = (alpha_init, alpha_lr, target)
-        logs[run.task, run.method][run.seed] = {
+        settings[task, method] = (alpha_init, alpha_lr, target)
+        logs[task, method][seed] = {
             int(row["frames"]): (int(row["updates"]), float(row["alpha"]), float(row["bound"]))
             for row in rows
         }
@@ -491,7 +500,7 @@ def write_dual(runs: Sequence[Run], out: Path, confidence: float) -> None:
         )
         reached = [int(row["frames"]) for row in rows if float(row["bound"]) >= target]
         rates.append({
-            "task": run.task, "method": run.method, "seed": run.seed, "alpha_init": alpha_init,
+            "task": task, "method": method, "seed": seed, "alpha_init": alpha_init,
             "alpha_lr": alpha_lr, "target_bound": target, "kappa": f"{kappa:.3f}",
             "first_frames_at_target": reached[0] if reached else "",
             "frames": max(int(row["frames"]) for row in rows), "final_alpha": rows[-1]["alpha"],
@@ -630,7 +639,7 @@ def aggregate(
         if paper is not None:
             write_paper_comparison(scores, tasks, final_frames, paper, out, confidence)
     write_learning_curves(runs, out, confidence)
-    write_dual(runs, out, confidence)
+    write_dual(run_folders(root), out, confidence, frames)
     if frames is not None:
         print(f"at {frames} frames: robustness, compressibility and videos left out", file=sys.stderr)
         return out

@@ -442,7 +442,9 @@ def test_aggregate_shows_the_dual_of_each_schedule(tmp_path: Path) -> None:
                 # the fast dual's bound reaches I_p at 3000 frames; the paper schedule's never does
                 bound = -7.0 + seed if method == "mtc_fast_dual" and frames >= 3000 else -30.0 - seed
                 alpha = 1e-6 * np.exp(alpha_lr * updates * (1.0 if seed == 0 else 0.5))
-                lines.append(f"{frames},{updates},{100 + seed},{alpha},{bound}")
+                # the dual reads the training logs: a run not yet evaluated counts too
+                evaluated = "" if (method, seed) == ("mtc_fast_dual", 1) else 100 + seed
+                lines.append(f"{frames},{updates},{evaluated},{alpha},{bound}")
             (folder / "metrics.csv").write_text("\n".join(lines) + "\n")
     out = aggregate(tmp_path, reps=50)
     assert (out / "dual.png").stat().st_size > 0
