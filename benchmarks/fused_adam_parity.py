@@ -3,7 +3,7 @@
 Two copies of one MTC loss (K = 8, fp32, 256 x 2, walker_walk shapes) take ``--updates``
 updates on the same fixed-seed batches, one with ``make_optimizers(fused=True)`` (the recipe's),
 one with stock ``torch.optim.Adam``. Prints the largest relative difference of the loss keys
-over the run and of the parameters at its end.
+over the run and of each parameter tensor (in norm) at its end.
 
     python benchmarks/fused_adam_parity.py --updates 2000
 """
@@ -58,11 +58,21 @@ def main() -> None:
         if (update + 1) % 500 == 0:
             print(f"{update + 1} updates: largest relative loss difference so far "
                   + ", ".join(f"{k} {v:.1e}" for k, v in worst.items()), flush=True)
-    parameters = max(
-        ((a - b).abs().max() / b.abs().max().clamp_min(1e-8)).item()
-        for a, b in zip(losses["fused"].parameters(), losses["stock"].parameters(), strict=True)
+    differences = sorted(
+        (
+            ((a - b).norm() / b.norm().clamp_min(1e-8)).item(),
+            name,
+        )
+        for (name, a), b in zip(
+            losses["fused"].named_parameters(), losses["stock"].parameters(), strict=True
+        )
     )
-    print(f"after {args.updates} updates: largest relative parameter difference {parameters:.1e}")
+    print(
+        f"after {args.updates} updates, relative difference |fused - stock| / |stock| of each "
+        "parameter tensor, largest three: "
+        + ", ".join(f"{name} {value:.1e}" for value, name in differences[-3:])
+        + f"; median {differences[len(differences) // 2][0]:.1e}"
+    )
 
 
 if __name__ == "__main__":
