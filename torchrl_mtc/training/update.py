@@ -47,7 +47,9 @@ def cpu_has_native_bf16() -> bool:
     Without either, oneDNN emulates bfloat16 with float32 arithmetic plus conversions, which
     makes ``precision="bf16"`` slower than float32 instead of faster.
     """
-    return torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported()
+    # private probes of torch.cpu (torch >= 2.3); a torch without them is taken to have neither
+    probes = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
+    return any(getattr(torch.cpu, probe, lambda: False)() for probe in probes)
 
 
 def _uses_bf16(loss: LossModule, autocast: torch.dtype | None) -> bool:
