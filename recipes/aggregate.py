@@ -614,8 +614,12 @@ def aggregate(
     frame_steps: Sequence[int] = FRAME_STEPS,
     trajectory_steps: int = 250,
     frames: int | None = None,
+    dual_only: bool = False,
 ) -> Path:
     """Writes every table and figure of the runs under ``root`` into ``out`` (``root/aggregate``).
+
+    ``dual_only`` writes the dual's files alone (:func:`write_dual`), from the training logs of
+    every run under ``root``: runs of several tasks, schedules and budgets in one figure.
 
     ``frames`` compares the runs at that budget, from their training evaluations only: the
     robustness, compressibility, predictability and video files of ``evaluate.py`` belong to each
@@ -624,6 +628,11 @@ def aggregate(
     Raises:
         ValueError: when ``root`` holds no run, or ``paper`` lacks a column.
     """
+    if dual_only:
+        out = out or root / "aggregate"
+        out.mkdir(parents=True, exist_ok=True)
+        write_dual(run_folders(root), out, confidence, frames)
+        return out
     runs = find_runs(root, frames)
     if not runs:
         evaluated = "" if frames is None else f" evaluated at {frames} frames"
@@ -678,10 +687,14 @@ def main(argv: Sequence[str] | None = None) -> None:
         "--frames", type=int, default=None,
         help="compare the runs' training evaluations at this many frames (runs still training)",
     )
+    parser.add_argument(
+        "--dual-only", action="store_true",
+        help="only the dual's files (dual.csv, dual_rates.csv, dual.png) of every run's training log",
+    )
     args = parser.parse_args(argv)
     out = aggregate(
         args.root, args.out, args.confidence, args.reps, args.paper, args.frame_steps,
-        args.trajectory_steps, args.frames,
+        args.trajectory_steps, args.frames, args.dual_only,
     )
     print(f"aggregate written to {out}")
     for name in sorted(path.name for path in out.iterdir()):

@@ -458,3 +458,5 @@ def test_aggregate_shows_the_dual_of_each_schedule(tmp_path: Path) -> None:
     row = dual["mtc_fast_dual", 4000]
     assert float(row["alpha_ceiling"]) == pytest.approx(1e-6 * np.exp(1e-3 * 3000))
     assert float(row["bound_mean"]) == pytest.approx(-6.5) and row["seeds"] == "2"
+    dual_only = aggregate(tmp_path, out=tmp_path / "dual", dual_only=True)
+    assert sorted(path.name for path in dual_only.iterdir()) == ["dual.csv", "dual.png", "dual_rates.csv"]
