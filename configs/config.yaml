@@ -32,6 +32,8 @@ cudagraphs: false
 # when other processes share the cores (two spinning threads per process on two busy cores
 # measured ~8x slower); on a dedicated many-core machine more threads speed up large CPU networks
 threads: 1
+# after this many updates the recipe says once how long the whole run takes at their rate
+time_estimate_updates: 300
 # a run folder to continue from its last checkpoint
 resume: null
 run_name: ${env.name}_${algo.name}_seed${seed}

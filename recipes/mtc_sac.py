@@ -4,7 +4,8 @@
     python recipes/mtc_sac.py env=dmc/walker_walk algo=sac network=small
     python recipes/mtc_sac.py resume=runs/<run folder>              # continue a stopped run
 
-The run folder holds config.yaml, metrics.csv, learning_curve.png, checkpoints/ and policy.pt.
+The run folder holds config.yaml, provenance.yaml, metrics.csv, learning_curve.png, checkpoints/
+and policy.pt.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from torchrl_mtc.training import (
     METRIC_COLUMNS,
     CheckpointManager,
     MetricsCSV,
+    RunTimeEstimate,
     UpdateStep,
     loss_stats,
     make_collector,
@@ -58,7 +60,8 @@ from torchrl_mtc.training import (
 def main(cfg: DictConfig) -> None:
     # everything read or built from the config: a bad value exits with its one-line message
     with config_errors():
-        cfg, run_dir, lock = prepare_run(cfg)
+        cfg, run = prepare_run(cfg)
+        run_dir = run.path
         device = resolve_device(cfg.device)
         if cfg.threads:
             torch.set_num_threads(cfg.threads)
@@ -87,6 +90,7 @@ def main(cfg: DictConfig) -> None:
         progress = restore_checkpoint(
             checkpoints, loss=loss, optimizers=optimizers, replay=replay, metrics=metrics, check_config=check_config
         )
+        run.record_start(cfg, progress.frames)
         train_env.set_seed(cfg.seed + progress.frames)  # a resumed run continues on fresh episodes
         update_step = UpdateStep(
             loss,
@@ -144,6 +148,7 @@ def main(cfg: DictConfig) -> None:
         bar = tqdm(
             total=cfg.collector.total_frames, initial=progress.frames, desc=cfg.run_name, unit="frame", mininterval=2.0
         )
+        estimate = RunTimeEstimate(cfg.collector.total_frames, cfg.time_estimate_updates)
         for batch in collector:
             batch = progress.label_trajectories(batch)
             replay.extend(batch.exclude(*unstored) if unstored else batch)
@@ -160,6 +165,8 @@ def main(cfg: DictConfig) -> None:
             if finished or progress.frames % cfg.checkpoint.interval_frames == 0:
                 checkpoint()
             bar.update(batch.numel())
+            if message := estimate.observe(progress.frames, progress.updates):
+                bar.write(message)
             bar.set_postfix(updates=progress.updates, eval_return=progress.last_eval_return, refresh=False)
         bar.close()
         collector.shutdown()
@@ -175,7 +182,7 @@ def main(cfg: DictConfig) -> None:
         title=cfg.run_name,
         target_bound=None if cfg.algo.preset in UNREGULARISED_PRESETS else cfg.algo.target_bound,
     )
-    lock.release()
+    run.lock.release()
     print(f"run folder: {run_dir}")
 
 

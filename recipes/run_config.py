@@ -189,6 +189,7 @@ def validate_config(cfg: DictConfig) -> None:
     if cfg.algo.preset in RPC_ORIG_PRESETS and pixels:
         raise ValueError(f"algo={cfg.algo.name!r} (RPC-Orig) reads states; {cfg.env.name} observes pixels.")
     _non_negative_int(cfg, "seed")
+    _positive_int(cfg, "time_estimate_updates")
     _check(cfg, "threads", lambda v: v is None or (_is_int(v) and v >= 1), "null (torch's default) or an integer >= 1")
     for key in ("compile", "cudagraphs", "collector.parallel_envs", "algo.fixed_alpha"):
         _check(cfg, key, lambda v: isinstance(v, bool), "true or false")

@@ -3,12 +3,17 @@
 A new run writes its resolved ``config.yaml`` and the command line's ``overrides.yaml``. A
 resumed run keeps its saved config; the command line may change only ``RESUMABLE_KEYS`` (where
 to run, how fast, where to log, how long), and anything else it changes is refused by name.
-Either way the folder is locked for this process (:class:`~torchrl_mtc.training.RunLock`).
+Either way the folder is locked for this process (:class:`~torchrl_mtc.training.RunLock`), and
+each process that trains it appends its record to ``provenance.yaml``
+(:mod:`torchrl_mtc.training.provenance`): the code, the libraries, the machine, the precision
+``auto`` chose, and for a resume the frame it resumed from and each key it changed.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,13 +22,15 @@ from omegaconf import DictConfig, OmegaConf
 from run_config import resolve_device, resolve_precision, validate_config
 
 from torchrl_mtc.training import RunLock
+from torchrl_mtc.training.provenance import append_provenance, provenance_record
 
 CONFIG_FILE = "config.yaml"
 OVERRIDES_FILE = "overrides.yaml"
-#: What a resume may change: the device, compilation, threads, the logger, the frame budget.
+#: What a resume may change: the device, compilation, threads, the logger, the frame budget, when to
+#: estimate the run's time.
 RESUMABLE_KEYS = (
     "resume", "device", "compile", "compile_mode", "cudagraphs", "precision", "threads", "logger",
-    "collector.total_frames",
+    "collector.total_frames", "time_estimate_updates",
 )
 # What Hydra writes into a new run folder before the recipe runs (the job's log).
 _HYDRA_FILES = {"mtc_sac.log"}
@@ -74,8 +81,34 @@ def resumed_config(saved: DictConfig, composed: DictConfig, overrides: list[str]
     return merged
 
 
-def prepare_run(cfg: DictConfig) -> tuple[DictConfig, Path, RunLock]:
-    """Validates the config; returns ``(config, run folder, its held lock)``.
+@dataclass
+class RunFolder:
+    """A run folder this process holds: where it is, its lock, and what this process changed."""
+
+    path: Path
+    lock: RunLock
+    #: the precision the command line asked for (``auto`` resolves into the config's)
+    requested_precision: str
+    #: ``None`` for a new run; for a resume, ``{key: {"old", "new"}}`` of each resumable key it changed
+    changed: dict[str, dict[str, Any]] | None = None
+
+    def record_start(self, cfg: DictConfig, frame: int) -> None:
+        """Appends this process's record (code, libraries, machine, what it changed) to ``provenance.yaml``."""
+        record = provenance_record(
+            "start" if self.changed is None else "resume",
+            frame,
+            resolve_device(cfg.device),
+            {"requested": self.requested_precision, "chosen": cfg.precision},
+            self.changed,
+        )
+        append_provenance(self.path, record)
+
+
+def prepare_run(cfg: DictConfig) -> tuple[DictConfig, RunFolder]:
+    """Validates the config; returns it with the run folder, whose lock this process now holds.
+
+    A resume that changes a resumable key rewrites ``config.yaml`` with the new value, so that the
+    next resume continues with it; the old value stays in ``provenance.yaml``.
 
     Raises:
         ValueError: for an invalid value, a ``resume=`` folder that is not a run, or a resume
@@ -83,6 +116,7 @@ def prepare_run(cfg: DictConfig) -> tuple[DictConfig, Path, RunLock]:
         RunFolderInUseError: when another process is writing the folder.
     """
     overrides = list(HydraConfig.get().overrides.task)
+    requested_precision = cfg.precision
     if cfg.resume:
         run_dir = Path(cfg.resume)
         saved_path = run_dir / CONFIG_FILE
@@ -99,7 +133,13 @@ def prepare_run(cfg: DictConfig) -> tuple[DictConfig, Path, RunLock]:
             )
         validate_config(cfg)
         cfg.precision = resolve_precision(cfg.precision, resolve_device(cfg.device))
-        return cfg, run_dir, RunLock(run_dir).acquire()
+        lock = RunLock(run_dir).acquire()
+        changed = resumed_changes(saved, cfg)
+        if changed:
+            updated = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+            updated.resume = saved.get("resume")
+            _save_atomically(updated, saved_path)
+        return cfg, RunFolder(run_dir, lock, requested_precision, changed)
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
         validate_config(cfg)
@@ -111,7 +151,25 @@ def prepare_run(cfg: DictConfig) -> tuple[DictConfig, Path, RunLock]:
     lock = RunLock(run_dir).acquire()
     OmegaConf.save(cfg, run_dir / CONFIG_FILE, resolve=True)
     OmegaConf.save(OmegaConf.create(overrides), run_dir / OVERRIDES_FILE)
-    return cfg, run_dir, lock
+    return cfg, RunFolder(run_dir, lock, requested_precision)
+
+
+def resumed_changes(saved: DictConfig, current: DictConfig) -> dict[str, dict[str, Any]]:
+    """``{key: {"old", "new"}}`` of each resumable key (``resume`` itself aside) whose value a resume changed."""
+    old, new = _flatten(saved), _flatten(current)
+    changed = {}
+    for key in sorted(set(old) | set(new)):
+        if key == "resume" or not any(key == k or key.startswith(k + ".") for k in RESUMABLE_KEYS):
+            continue
+        if old.get(key) != new.get(key):
+            changed[key] = {"old": old.get(key), "new": new.get(key)}
+    return changed
+
+
+def _save_atomically(cfg: DictConfig, path: Path) -> None:
+    partial = path.with_name(path.name + ".partial")
+    OmegaConf.save(cfg, partial, resolve=True)
+    os.replace(partial, path)
 
 
 def _remove_if_unused(run_dir: Path) -> None:

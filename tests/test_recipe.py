@@ -1,6 +1,7 @@
 """End-to-end runs of ``recipes/mtc_sac.py`` on real environments, at a tiny size."""
 
 import csv
+import math
 import os
 import signal
 import subprocess
@@ -10,12 +11,20 @@ from pathlib import Path
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 from tensordict import TensorDict
 
+import torchrl_mtc
 from tests._factories import TINY_RECIPE_OVERRIDES
-from torchrl_mtc.training import load_policy, safe_load
+from torchrl_mtc.training import cpu_lstm_supports_bf16, load_policy, safe_load
+from torchrl_mtc.training.provenance import read_provenance
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "recipes"))
+from aggregate import find_runs  # noqa: E402
+from run_config import resolve_precision  # noqa: E402
+
+sys.path.remove(str(ROOT / "recipes"))
 RECIPE = ROOT / "recipes" / "mtc_sac.py"
 TINY = TINY_RECIPE_OVERRIDES
 # tiny networks: one thread each is faster than contending for the cores
@@ -159,6 +168,40 @@ def test_a_killed_pixel_run_resumes_with_its_frames_and_trains_on(tmp_path):
     assert [int(row["frames"]) for row in rows] == [100, 200, 300]
     updates = safe_load(tmp_path / "checkpoints" / "checkpoint_000000000300.pt")["updates"]
     assert updates == 300 - 100 + 1  # the dump held the frames: updates went on without a refill
+
+
+@pytest.mark.slow
+def test_bf16_trains_on_any_cpu_and_each_resume_records_what_it_changed(tmp_path):
+    """MTC in bf16 trains here whatever this CPU's oneDNN can do; provenance.yaml says what made the run."""
+    first = run_recipe(tmp_path, "algo=mtc", "algo.trained_positions=2", "precision=bf16",
+                       "collector.init_random_frames=100", "collector.total_frames=200", "eval.interval_frames=200",
+                       "checkpoint.interval_frames=200", "time_estimate_updates=20")
+    assert first.stdout.count("time estimate: 20 updates in") == 1
+    run_recipe(tmp_path, f"resume={tmp_path}", "collector.total_frames=400", "precision=auto")
+    run_recipe(tmp_path, f"resume={tmp_path}")  # already finished: trains nothing, still leaves its record
+
+    rows = read_metrics(tmp_path)
+    assert [int(row["frames"]) for row in rows] == [100, 200, 300, 400]
+    assert all(math.isfinite(float(row["loss_qvalue"])) for row in rows if row["loss_qvalue"])
+    start, larger, plain = read_provenance(tmp_path)
+    assert (start["event"], start["frame"], larger["event"], larger["frame"], plain["frame"]) == (
+        "start", 0, "resume", 200, 400)
+    assert start["precision"] == {"requested": "bf16", "chosen": "bf16"} and "changed" not in start
+    auto = resolve_precision("auto", torch.device("cpu"))
+    assert larger["precision"] == {"requested": "auto", "chosen": auto}
+    expected = {"collector.total_frames": {"old": 200, "new": 400}}
+    if auto != "bf16":
+        expected["precision"] = {"old": "bf16", "new": auto}
+    assert larger["changed"] == expected and plain["changed"] == {}
+    saved = OmegaConf.load(tmp_path / "config.yaml")
+    assert (saved.collector.total_frames, saved.precision, saved.resume) == (400, auto, None)
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    for record in (start, larger, plain):
+        assert record["code"]["version"] == torchrl_mtc.__version__ and record["code"]["commit"] == (commit or None)
+        assert record["libraries"]["torch"] == torch.__version__
+        assert record["hardware"]["cpu_bf16_lstm"] == cpu_lstm_supports_bf16()
+    (run,) = find_runs(tmp_path)
+    assert run.frames == 400  # the budget the run reached, from its metrics
 
 
 def test_unknown_env_lists_the_available_ones(tmp_path):

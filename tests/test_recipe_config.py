@@ -52,6 +52,10 @@ def run(recipe: Path, *arguments: str, env: dict[str, str] = ENV) -> subprocess.
             "algo.fixed_alpha=True is not allowed: algo.fixed_alpha must be false: algo='rpc_orig' learns its "
             "temperature.",
         ),
+        (
+            ["time_estimate_updates=0"],
+            "time_estimate_updates=0 is not allowed: time_estimate_updates must be an integer >= 1.",
+        ),
         (["algo=mtc,sacc"], None),  # the group check before Hydra: the line names the argument
     ],
 )

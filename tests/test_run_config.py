@@ -212,12 +212,12 @@ def test_trained_positions_split_the_batch_into_whole_slices():
         validate_config(_config("precision=fp16"))
 
 
-def test_precision_auto_picks_bf16_only_where_this_machine_has_it_in_hardware():
-    from torchrl_mtc.training import cpu_has_native_bf16
-
+@pytest.mark.parametrize("native", [True, False])
+def test_precision_auto_picks_bf16_only_where_the_cpu_has_it_in_hardware(monkeypatch, native):
+    monkeypatch.setattr(run_config, "cpu_has_native_bf16", lambda: native)
     validate_config(_config("precision=auto"))
     cpu = torch.device("cpu")
-    assert run_config.resolve_precision("auto", cpu) == ("bf16" if cpu_has_native_bf16() else "fp32")
+    assert run_config.resolve_precision("auto", cpu) == ("bf16" if native else "fp32")
     assert run_config.resolve_precision("fp32", cpu) == "fp32"
     assert run_config.resolve_precision("bf16", cpu) == "bf16"
     with pytest.raises(ValueError, match="precision='fp16' is not allowed: precision must be fp32, bf16 or auto"):

@@ -106,6 +106,12 @@ def sequence(rollout: TensorDictBase, key: str = "observation") -> torch.Tensor:
     return torch.cat([rollout[key][:1], rollout["next", key]])
 
 
+def repeats(values: torch.Tensor) -> torch.Tensor:
+    """Whether each value equals the one before. The first counts as repeating: a stuck value
+    may start there, at itself, unseen, so that the run from it is cut short."""
+    return torch.cat([torch.ones_like(values[:1], dtype=torch.bool), values[1:] == values[:-1]])
+
+
 def interior_runs(mask: torch.Tensor) -> list[int]:
     """Lengths of the runs of ``True`` along the first dimension, column by column, left out
     the runs that touch the first or last row (they may be cut short)."""
@@ -282,12 +288,12 @@ def test_stuck_observations_hold_their_value_for_the_duration():
     shown = sequence(replay(env, 0, actions))
     true = sequence(replay(walker(), 0, actions))
     assert (true[1:] != true[:-1]).all()  # the real values move at every step
-    held = torch.cat([torch.zeros_like(shown[:1], dtype=torch.bool), shown[1:] == shown[:-1]])
-    assert torch.equal(shown[~held], true[~held])
+    held = repeats(shown)
+    assert torch.equal(shown[0], true[0]) and torch.equal(shown[~held], true[~held])
     lengths = interior_runs(held)
     assert duration in lengths and all(length % duration == 0 for length in lengths)
     expected = probability * duration / (1 - probability + probability * duration)
-    assert held.float().mean().item() == pytest.approx(expected, abs=0.05)
+    assert held[1:].float().mean().item() == pytest.approx(expected, abs=0.05)
 
 
 def test_stuck_observations_of_probability_one_freeze_at_reset_and_of_zero_are_the_identity():
@@ -296,6 +302,41 @@ def test_stuck_observations_of_probability_one_freeze_at_reset_and_of_zero_are_t
     assert (frozen == frozen[0]).all()
     clean = replay(cartpole(), 0, actions)
     assert (replay(cartpole().append_transform(StuckObservations(0.0)), 0, actions) == clean).all()
+
+
+@pytest.mark.parametrize("duration", [1, 3])
+def test_stuck_values_start_at_the_first_value_of_an_episode_as_in_the_suite(duration):
+    # The suite draws a stick at every value, the first included, where it sticks at itself:
+    # a stick from there holds the second value too when it lasts two values or more.
+    probability, episodes = 0.5, 200
+    env = walker()
+    env.append_transform(
+        StuckObservations(probability, duration, in_keys=["observation"], out_keys=["seen"])
+    )
+    env.append_transform(StuckActions(probability, duration, executed_action_key="executed"))
+    env.set_seed(0)
+    actions = random_actions(env, 2 * episodes).reshape(episodes, 2, -1)
+    observations_stuck, actions_stuck = [], []
+    for first_action, second_action in actions:
+        reset = env.reset()
+        first = env.step(reset.set("action", first_action))["next"]
+        second = env.step(first.clone().set("action", second_action))["next"]
+        assert torch.equal(reset["seen"], reset["observation"])
+        assert torch.equal(first["executed"], first_action)
+        true, seen = first["observation"], first["seen"]
+        assert (true != reset["observation"]).all()  # a stuck value shows
+        stuck = seen != true
+        assert torch.equal(seen[stuck], reset["observation"][stuck])
+        observations_stuck.append(stuck)
+        stuck = second["executed"] != second_action
+        assert torch.equal(second["executed"][stuck], first_action[stuck])
+        actions_stuck.append(stuck)
+    env.close()
+    expected = probability + (1 - probability) * probability if duration > 1 else probability
+    observed = torch.stack(observations_stuck).float().mean().item()  # 200 x 24 entries
+    assert observed == pytest.approx(expected, abs=0.03)
+    executed = torch.stack(actions_stuck).float().mean().item()  # 200 x 6 entries
+    assert executed == pytest.approx(expected, abs=0.04)
 
 
 @pytest.mark.parametrize("make", [DroppedActions, StuckActions], ids=["dropped", "stuck"])
@@ -308,15 +349,32 @@ def test_corrupted_actions_are_what_the_env_executes(make):
     assert torch.equal(rollout["action"], actions)  # the policy's own action
     # The clean twin fed the recorded executed actions goes through the same states.
     assert torch.equal(sequence(rollout), sequence(replay(walker(), 0, executed)))
-    if make is DroppedActions:
-        corrupted = executed == 0
-    else:
-        corrupted = torch.cat(
-            [torch.zeros_like(executed[:1], dtype=torch.bool), executed[1:] == executed[:-1]]
-        )
+    corrupted = executed == 0 if make is DroppedActions else repeats(executed)
+    if make is StuckActions:
+        assert torch.equal(executed[0], actions[0])
     assert torch.equal(executed[~corrupted], actions[~corrupted])
     lengths = interior_runs(corrupted)
     assert duration in lengths and all(length % duration == 0 for length in lengths)
+
+
+def test_stuck_actions_on_a_partial_reset_hold_the_first_action_of_the_reset_envs():
+    env = TransformedEnv(SerialEnv(2, cartpole), StuckActions(1.0, executed_action_key="e"))
+    env.set_seed(0)
+    actions = random_actions(env, 6)
+    tensordict = env.reset()
+    executed = []
+    for step, action in enumerate(actions):
+        if step == 3:
+            partial = TensorDict(_reset=torch.tensor([[False], [True]]), batch_size=[2])
+            tensordict = env.reset(partial.update(tensordict))
+        tensordict = env.step(tensordict.set("action", action))
+        executed.append(tensordict["next", "e"])
+        tensordict = step_mdp(tensordict)
+    env.close()
+    executed = torch.stack(executed)
+    assert (executed[:, 0] == actions[0, 0]).all()  # env 0 runs on, held at its first action
+    assert (executed[:3, 1] == actions[0, 1]).all()
+    assert (executed[3:, 1] == actions[3, 1]).all()  # env 1 restarted: held at its new first
 
 
 def test_corrupted_actions_of_probability_one_and_zero():
@@ -690,6 +748,40 @@ def test_apply_perturbations_orders_the_rwrl_transforms_and_records_next_to_the_
     delayed = apply_perturbations(cartpole(), action_delay=2, executed_action_key="e")
     assert [type(t).__name__ for t in delayed.transform][2:] == ["ActionDelay"]
     assert delayed.transform[-1].executed_action_key == "e"
+
+
+def test_perturbations_of_a_batched_env_follow_the_torch_seed_not_set_seed():
+    def build(torch_seed: int) -> TransformedEnv:
+        with torch.random.fork_rng():
+            torch.manual_seed(torch_seed)
+            return apply_perturbations(
+                SerialEnv(2, cartpole),
+                obs_dropped=0.3,
+                action_dropped=0.3,
+                executed_action_key="executed_action",
+            )
+
+    def drops(rollout: TensorDictBase) -> torch.Tensor:
+        return torch.cat(
+            [
+                (rollout["next", "observation"] == 0).flatten(),
+                (rollout["next", "executed_action"] == 0).flatten(),
+            ]
+        )
+
+    env, twin, reseeded, other = build(1), build(1), build(1), build(2)
+    actions = random_actions(env, 20)
+    first = replay(env, 0, actions)
+    assert drops(first).any()
+    # Built alike and seeded alike: the same perturbed observations and executed actions.
+    assert (replay(twin, 0, actions) == first).all()
+    # ``set_seed`` reaches the workers' simulators only: seeding again does not replay the
+    # drops, and another seed draws the same ones for the first episode.
+    assert not torch.equal(drops(replay(env, 0, actions)), drops(first))
+    assert torch.equal(drops(replay(reseeded, 3, actions)), drops(first))
+    assert not torch.equal(drops(replay(other, 0, actions)), drops(first))
+    for built in (env, twin, reseeded, other):
+        built.close()
 
 
 def test_rwrl_transforms_compose_with_the_papers():

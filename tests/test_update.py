@@ -7,8 +7,9 @@ import pytest
 import torch
 from torchrl.objectives import SoftUpdate
 
+import torchrl_mtc.training.update as update_module
 from tests._factories import slice_batch, small_loss
-from torchrl_mtc.training import UpdateStep, cpu_has_native_bf16, use_compilable_lstms
+from torchrl_mtc.training import UpdateStep, use_compilable_lstms
 
 
 def _optimizers(loss):
@@ -65,8 +66,10 @@ def _precision_warnings(loss, autocast=None):
     return [w for w in caught if "bfloat16 on a CPU without AMX" in str(w.message)]
 
 
-def test_bf16_warns_exactly_where_this_cpu_emulates_it():
-    expected = 0 if cpu_has_native_bf16() else 1
+@pytest.mark.parametrize("native", [True, False])
+def test_bf16_warns_exactly_where_the_cpu_emulates_it(monkeypatch, native):
+    monkeypatch.setattr(update_module, "cpu_has_native_bf16", lambda: native)
+    expected = 0 if native else 1
     assert len(_precision_warnings(small_loss(precision="bf16"))) == expected
     assert len(_precision_warnings(small_loss(), autocast=torch.bfloat16)) == expected
     assert _precision_warnings(small_loss()) == []

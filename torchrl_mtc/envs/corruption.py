@@ -2,10 +2,10 @@
 
 Each entry of an observation or action runs its own countdown: an event (dropping,
 sticking) starts with probability ``probability`` on an entry where none is running and
-lasts ``duration`` values; repeated actions count over the whole action. The draws come
-from the transform's generator, seeded through the env (see
+lasts ``duration`` values, the one it starts on included; repeated actions count over the
+whole action. The draws come from the transform's generator, seeded through the env (see
 :class:`~torchrl_mtc.envs._seeding.EnvSeededTransform`), so ``env.set_seed(s)`` fixes
-them; the countdowns restart at every reset.
+them on an env with one simulator; the countdowns restart at every reset.
 """
 
 from __future__ import annotations
@@ -32,18 +32,37 @@ from torchrl_mtc.envs._stateful import (
 @dataclass
 class _Countdown:
     """Values left in the running event of each entry (0: none) and, where it matters, the
-    value each entry showed last."""
+    value each entry showed last (``None`` before the first)."""
 
     remaining: torch.Tensor
     shown: torch.Tensor | None = None
+    # The envs restarted since they last showed a value, where ``shown`` is a stale one.
+    restarted: torch.Tensor | None = None
 
     def where(self, mask: torch.Tensor | None, other: _Countdown | None) -> _Countdown:
         """This state where ``mask`` holds and ``other`` elsewhere (this state without a mask)."""
         if mask is None or other is None:
             return self
-        # A restarted entry shows nothing yet; the last value of the others stays.
-        shown = other.shown if self.shown is None else masked(mask, self.shown, other.shown)
-        return _Countdown(masked(mask, self.remaining, other.remaining), shown)
+        remaining = masked(mask, self.remaining, other.remaining)
+        if self.shown is not None:
+            return _Countdown(remaining, masked(mask, self.shown, other.shown))
+        if other.shown is None:
+            return _Countdown(remaining)
+        restarted = mask if other.restarted is None else mask | other.restarted
+        return _Countdown(remaining, other.shown, restarted)
+
+    def last(self, value: torch.Tensor) -> torch.Tensor:
+        """The value each entry showed last; ``value`` where it has shown none this episode."""
+        if self.shown is None:
+            return value
+        if self.restarted is None:
+            return self.shown
+        return torch.where(expand_mask(self.restarted, value), value, self.shown)
+
+    def show(self, value: torch.Tensor) -> torch.Tensor:
+        """Records ``value`` as the value each entry showed last, and returns it."""
+        self.shown, self.restarted = value, None
+        return value
 
 
 class _Events(EnvSeededTransform):
@@ -60,27 +79,28 @@ class _Events(EnvSeededTransform):
         """Whether an event starts, for each entry of ``shape``, with ``probability``."""
         return torch.rand(shape, generator=self._generator).to(device) < self.probability
 
-    def _drop(self, state: _Countdown, value: torch.Tensor, zero: torch.Tensor) -> torch.Tensor:
-        """``value`` with the dropped entries at ``zero``: an idle entry starts its drop now."""
+    def _running(self, state: _Countdown, value: torch.Tensor) -> torch.Tensor:
+        """Whether each entry of ``value`` is in an event; moves the countdowns on.
+
+        An idle entry starts an event with ``probability``: it covers this value and the next
+        ``duration - 1`` ones.
+        """
         starts = (state.remaining == 0) & self._starts(value.shape, value.device)
         remaining = torch.where(starts, self.duration, state.remaining)
-        dropped = remaining > 0
-        state.remaining = torch.where(dropped, remaining - 1, 0)
-        return torch.where(dropped, zero, value)
+        running = remaining > 0
+        state.remaining = torch.where(running, remaining - 1, 0)
+        return running
+
+    def _drop(self, state: _Countdown, value: torch.Tensor, zero: torch.Tensor) -> torch.Tensor:
+        """``value`` with the dropped entries at ``zero``."""
+        return torch.where(self._running(state, value), zero, value)
 
     def _stick(self, state: _Countdown, value: torch.Tensor) -> torch.Tensor:
-        """``value`` with the stuck entries at their last value: an idle entry that shows a
-        value may stick at it for the next ``duration`` values."""
-        stuck = state.remaining > 0
-        if state.shown is None:
-            # A copy: ``value`` may be a buffer that its owner overwrites (shared memory).
-            state.shown = value.clone()
-        else:
-            state.shown = torch.where(stuck, state.shown, value)
-        remaining = torch.where(stuck, state.remaining - 1, 0)
-        starts = (remaining == 0) & self._starts(value.shape, value.device)
-        state.remaining = torch.where(starts, self.duration, remaining)
-        return state.shown
+        """``value`` with the stuck entries at the value they showed last (an episode's first
+        value, which has none, sticks at itself)."""
+        last = state.last(value)
+        # ``torch.where`` copies: what sticks is not a buffer its owner may overwrite.
+        return state.show(torch.where(self._running(state, value), last, value))
 
     def _fields(self) -> str:
         return f"probability={self.probability:g}, duration={self.duration}"
@@ -219,16 +239,23 @@ class DroppedObservations(_ObservationEvents):
 
 
 class StuckObservations(_ObservationEvents):
-    """Freezes observation entries at their current value for ``duration`` steps, each with
-    probability ``probability``.
+    """Holds observation entries at the value they showed last for ``duration`` steps, each
+    with probability ``probability``.
 
-    After every observation (the reset's included), each entry that is not stuck sticks
-    with probability ``p``: the next ``duration`` observations show the value it has just
-    shown, after which it may stick again at once (at the same value). So ``p=1`` freezes
-    every entry at its reset value; ``p=0`` returns the observations untouched. This is the
-    Real-World RL suite's ``stuck`` noise (``observations_prob``, ``observations_steps``),
-    whose countdowns this transform restarts at every reset. The observation spec is
-    unchanged: a stuck value is a past value of the same entry.
+    At every observation (the reset's included), each entry that is not stuck sticks with
+    probability ``p``: it then shows the value it showed last for this observation and the
+    next ``duration - 1`` ones, after which it may stick again at once (at the same value).
+    The reset's observation has no earlier value and sticks at itself: it is always the
+    env's, but a stick that starts there holds it for the next ``duration - 1``
+    observations. So an entry of an episode's second observation shows the reset value with
+    probability ``p + (1 - p) p`` for ``duration >= 2`` (``p`` for ``duration=1``), and in
+    the long run a share ``p d / (1 - p + p d)`` of the values is stuck (``d`` the
+    duration). ``p=1`` freezes every entry at its reset value; ``p=0`` returns the
+    observations untouched. This is the Real-World RL suite's ``stuck`` noise
+    (``observations_prob``, ``observations_steps``) with its timing, except that the suite
+    carries the countdowns and the last values over from one episode to the next (its first
+    episode goes as here), and this transform restarts them at every reset. The observation
+    spec is unchanged: a stuck value is a past value of the same entry.
 
     Args:
         probability: the probability ``p`` in ``[0, 1]`` that an entry sticks.
@@ -314,16 +341,22 @@ class DroppedActions(_ActionEvents):
 
 
 class StuckActions(_ActionEvents):
-    """Freezes executed action entries at their current value for ``duration`` steps, each
-    with probability ``probability``.
+    """Holds executed action entries at the value they executed last for ``duration`` steps,
+    each with probability ``probability``.
 
-    After every step, each entry that is not stuck sticks with probability ``p``: the base
-    env executes the value it has just executed for the next ``duration`` steps instead of
-    the policy's, after which the entry may stick again at once. The first step of an
-    episode executes the policy's action. So ``p=1`` executes the episode's first action
-    throughout; ``p=0`` the policy's. This is the Real-World RL suite's ``stuck`` action
-    noise (``actions_prob``, ``actions_steps``). The tensordict keeps the policy's action;
-    ``executed_action_key`` records the executed one. The action spec is unchanged.
+    At every step, each entry that is not stuck sticks with probability ``p``: the base env
+    executes the value it executed last for this step and the next ``duration - 1`` ones
+    instead of the policy's, after which the entry may stick again at once. The first step
+    of an episode has no earlier value and sticks at itself: it executes the policy's
+    action, but a stick that starts there holds it for the next ``duration - 1`` steps. So
+    an entry of an episode's second executed action is the first one with probability
+    ``p + (1 - p) p`` for ``duration >= 2`` (``p`` for ``duration=1``). ``p=1`` executes the
+    episode's first action throughout; ``p=0`` the policy's. This is the Real-World RL
+    suite's ``stuck`` action noise (``actions_prob``, ``actions_steps``) with its timing,
+    except that the suite carries the countdowns and the last action over from one episode
+    to the next (its first episode goes as here), and this transform restarts them at every
+    reset. The tensordict keeps the policy's action; ``executed_action_key`` records the
+    executed one. The action spec is unchanged.
 
     Args:
         probability: the probability ``p`` in ``[0, 1]`` that an entry sticks.
@@ -421,5 +454,5 @@ class RepeatedActions(_ActionEvents):
             repeating, state.remaining - 1, torch.where(starts, self.duration, 0)
         )
         # A copy: ``action`` may be a buffer that its owner overwrites (shared memory).
-        state.shown = action.clone() if state.shown is None else action
+        state.show(action.clone() if state.shown is None else action)
         return action

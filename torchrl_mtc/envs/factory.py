@@ -317,7 +317,17 @@ def apply_perturbations(
             executed action.
 
     Returns:
-        The perturbed env. Seed it with ``env.set_seed`` to fix the perturbations.
+        The perturbed env. On an env with one simulator, ``env.set_seed(s)`` fixes the
+        perturbations. On a batched env (a :class:`~torchrl.envs.SerialEnv` or
+        :class:`~torchrl.envs.ParallelEnv`, transformed or not) the transforms sit outside
+        the workers, out of reach of their simulators' RNGs, and ``env.set_seed`` seeds the
+        workers only: each transform draws from a generator seeded when it is built, from
+        ``torch.initial_seed()`` and the transform's name, which runs on across episodes
+        and calls of ``set_seed``. Two batched envs built with the same
+        ``torch.initial_seed()`` (e.g. after the same ``torch.manual_seed``) and rolled out
+        alike then draw the same perturbations, whatever seed they are given, and seeding
+        an env again does not replay them. To have ``env.set_seed`` fix them, perturb each
+        worker's env instead: ``ParallelEnv(n, lambda: apply_perturbations(make(), ...))``.
 
     Examples:
         >>> env = apply_perturbations(

@@ -19,6 +19,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import nn
 
+from torchrl_mtc.cpu_capabilities import cpu_lstm_supports_bf16
 from torchrl_mtc.modules._layers import (
     LOG_STD_MAX,
     LOG_STD_MIN,
@@ -67,7 +68,7 @@ class HistoryGaussianPredictor(nn.Module):
                 f"expected inputs of shape [*, T, features] with a time dimension, got {tuple(inputs.shape)}."
             )
         batch_shape, steps = inputs.shape[:-2], inputs.shape[-2]
-        hidden, _ = self.lstm(inputs.reshape(-1, steps, inputs.shape[-1]))
+        hidden = self._lstm_outputs(inputs.reshape(-1, steps, inputs.shape[-1]))
         if index is not None:
             rows = torch.arange(hidden.shape[0], device=hidden.device).unsqueeze(-1)
             hidden = hidden[rows, index.reshape(hidden.shape[0], -1)]
@@ -77,6 +78,23 @@ class HistoryGaussianPredictor(nn.Module):
         loc, raw_log_std = self.norm(self.head(hidden)).chunk(2, dim=-1)
         scale = clamped_log_std(raw_log_std, self.log_std_min, self.log_std_max).exp()
         return loc.reshape(*out_shape, -1), scale.reshape(*out_shape, -1)
+
+    def _lstm_outputs(self, inputs: torch.Tensor) -> torch.Tensor:
+        """The LSTM's output sequence; in float32 where this CPU has no bfloat16 fused LSTM.
+
+        Like an op on autocast's float32 list, the LSTM then runs at full precision inside a
+        bfloat16 update instead of failing (:func:`~torchrl_mtc.cpu_capabilities.cpu_lstm_supports_bf16`).
+        """
+        if (
+            inputs.device.type == "cpu"
+            and isinstance(self.lstm, nn.LSTM)
+            and torch.is_autocast_enabled("cpu")
+            and torch.get_autocast_dtype("cpu") == torch.bfloat16
+            and not cpu_lstm_supports_bf16()
+        ):
+            with torch.autocast("cpu", enabled=False):
+                return self.lstm(inputs.float())[0]
+        return self.lstm(inputs)[0]
 
 
 class _HistoryPredictorModule(TensorDictModuleBase):

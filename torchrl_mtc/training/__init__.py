@@ -1,5 +1,6 @@
 """Training building blocks used by the recipes: collector, optimizers, run state, checkpoints, logs."""
 
+from torchrl_mtc.cpu_capabilities import cpu_has_native_bf16, cpu_lstm_supports_bf16
 from torchrl_mtc.training.builders import make_collector, make_optimizers
 from torchrl_mtc.training.checkpoint import (
     CheckpointManager,
@@ -27,7 +28,8 @@ from torchrl_mtc.training.run_state import (
     restore_checkpoint,
     save_checkpoint,
 )
-from torchrl_mtc.training.update import UpdateStep, cpu_has_native_bf16, use_compilable_lstms
+from torchrl_mtc.training.time_estimate import RunTimeEstimate
+from torchrl_mtc.training.update import UpdateStep, use_compilable_lstms
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -37,10 +39,12 @@ __all__ = [
     "Progress",
     "RunFolderInUseError",
     "RunLock",
+    "RunTimeEstimate",
     "UnreadableFileError",
     "UpdateStep",
     "actor_from_payload",
     "cpu_has_native_bf16",
+    "cpu_lstm_supports_bf16",
     "load_policy",
     "load_optimizer_state",
     "loss_stats",

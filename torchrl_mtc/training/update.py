@@ -12,6 +12,8 @@ from torch import nn
 from torchrl.modules import LSTM as CompilableLSTM
 from torchrl.objectives import LossModule, SoftUpdate
 
+from torchrl_mtc.cpu_capabilities import cpu_has_native_bf16
+
 
 def use_compilable_lstms(module: nn.Module) -> int:
     """Replaces every ``nn.LSTM`` inside ``module`` by TorchRL's ``LSTM`` with the same weights.
@@ -39,17 +41,6 @@ def use_compilable_lstms(module: nn.Module) -> int:
                 setattr(parent, name, twin)
                 replaced += 1
     return replaced
-
-
-def cpu_has_native_bf16() -> bool:
-    """Whether this CPU multiplies bfloat16 matrices in hardware (AMX tiles or AVX512-BF16).
-
-    Without either, oneDNN emulates bfloat16 with float32 arithmetic plus conversions, which
-    makes ``precision="bf16"`` slower than float32 instead of faster.
-    """
-    # private probes of torch.cpu (torch >= 2.3); a torch without them is taken to have neither
-    probes = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
-    return any(getattr(torch.cpu, probe, lambda: False)() for probe in probes)
 
 
 def _uses_bf16(loss: LossModule, autocast: torch.dtype | None) -> bool:
