@@ -8,6 +8,7 @@ from torchrl_mtc.data.replay import (
     TRAJECTORY_KEY,
     HistoryReplayBuffer,
     as_slices,
+    check_slice_rows,
     make_slice_replay_buffer,
 )
 from torchrl_mtc.data.safe_dump import DumpFormatError
@@ -21,6 +22,7 @@ __all__ = [
     "RandomShift",
     "RandomShiftTransform",
     "as_slices",
+    "check_slice_rows",
     "make_history_replay_buffer",
     "make_pixel_slice_replay_buffer",
     "make_slice_replay_buffer",

@@ -22,6 +22,7 @@ from torchrl.objectives.sac import compute_rsample_log_prob
 from torchrl.objectives.utils import ValueEstimators, _reduce, distance_loss
 from torchrl.objectives.value import TD0Estimator
 
+from torchrl_mtc.data.replay import check_slice_rows
 from torchrl_mtc.modules.encoder import GaussianEncoder
 from torchrl_mtc.modules.history import window_latents
 from torchrl_mtc.modules.predictors import ActionPredictor, LatentDynamicsPredictor
@@ -144,7 +145,9 @@ class MTCLoss(TwinCriticMixin, LossModule):
     **Mixed precision.** With ``precision="bf16"`` the network forwards (encoder, policy,
     critics, predictors) run under ``torch.autocast`` in bfloat16; their outputs are cast back
     to float32 before anything else: the encoder's samples, every log-density, the bound, the TD
-    target and the reductions are float32. Parameters and their gradients stay float32.
+    target and the reductions are float32. Parameters and their gradients stay float32. On a
+    CPU whose oneDNN has no bfloat16 LSTM (one without AVX512) the predictors' LSTMs run in
+    float32 inside the bfloat16 update (:func:`~torchrl_mtc.cpu_capabilities.cpu_lstm_supports_bf16`).
 
     **One predictor pass.** With ``fused_predictor_pass=True`` (default) each LSTM runs once
     per update: the predictors read the latents (and :math:`\tilde a_t`) through a gradient gate
@@ -241,6 +244,9 @@ class MTCLoss(TwinCriticMixin, LossModule):
                 the critic's only output key.
             mask: the sampler's mask of real (not padded) slice positions; absent means all
                 positions are real. Defaults to ``("collector", "mask")``.
+            traj_ids: the trajectory id of each step. A row whose id changes at a real position
+                mixes two trajectories and is refused; absent, rows are not checked. Defaults to
+                ``("collector", "traj_ids")``.
         """
 
         action: NestedKey = "action"
@@ -249,6 +255,7 @@ class MTCLoss(TwinCriticMixin, LossModule):
         terminated: NestedKey = "terminated"
         state_action_value: NestedKey = "state_action_value"
         mask: NestedKey = ("collector", "mask")
+        traj_ids: NestedKey = ("collector", "traj_ids")
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -623,6 +630,9 @@ class MTCLoss(TwinCriticMixin, LossModule):
             )
         if tensordict.batch_dims > 2:
             tensordict = tensordict.reshape(-1, steps)
+        check_slice_rows(
+            tensordict, traj_key=self.tensor_keys.traj_ids, mask_key=self.tensor_keys.mask
+        )
         return tensordict
 
     def _trained_steps(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor | None]:

@@ -43,6 +43,7 @@ from torchrl.objectives.utils import (
     distance_loss,
 )
 
+from torchrl_mtc.data.replay import check_slice_rows
 from torchrl_mtc.modules._layers import check_positive_int, clamped_log_std, mlp
 from torchrl_mtc.objectives._common import (
     AbstractLossMeta,
@@ -353,6 +354,9 @@ class SequencePriorSACLoss(TwinCriticMixin, LossModule, metaclass=AbstractLossMe
                 it. Defaults to ``"terminated"``.
             mask: the sampler's mask of real (not padded) slice steps; absent means every step
                 is real. Defaults to ``("collector", "mask")``.
+            traj_ids: the trajectory id of each step. A row whose id changes at a real step
+                mixes two trajectories and is refused; absent, rows are not checked. Defaults to
+                ``("collector", "traj_ids")``.
         """
 
         action: NestedKey = "action"
@@ -361,6 +365,7 @@ class SequencePriorSACLoss(TwinCriticMixin, LossModule, metaclass=AbstractLossMe
         done: NestedKey = "done"
         terminated: NestedKey = "terminated"
         mask: NestedKey = ("collector", "mask")
+        traj_ids: NestedKey = ("collector", "traj_ids")
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
@@ -672,6 +677,7 @@ class SequencePriorSACLoss(TwinCriticMixin, LossModule, metaclass=AbstractLossMe
             )
         if tensordict.batch_dims > 2:
             tensordict = tensordict.reshape(-1, self.history_length)
+        check_slice_rows(tensordict, traj_key=self.tensor_keys.traj_ids, mask_key=self.tensor_keys.mask)
         return tensordict
 
     def _trained_steps(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor | None]:
