@@ -19,6 +19,8 @@ from tensordict import NestedKey, TensorDictBase
 from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
 from torchrl.envs import Transform
 
+from torchrl_mtc.envs._observation_keys import ObservationKeysTransform
+
 
 def check_count(value: Any, name: str, minimum: int) -> int:
     """Returns ``value`` as an ``int``.
@@ -63,7 +65,7 @@ def masked(mask: torch.Tensor | None, new: torch.Tensor, old: torch.Tensor | Non
     return torch.where(expand_mask(mask, new), new, old)
 
 
-class ObservationStateTransform(Transform, metaclass=abc.ABCMeta):
+class ObservationStateTransform(ObservationKeysTransform, metaclass=abc.ABCMeta):
     """Base class of observation transforms with a per-env state.
 
     :meth:`_start` gives the observation returned by a reset and starts the state of the
@@ -73,8 +75,11 @@ class ObservationStateTransform(Transform, metaclass=abc.ABCMeta):
 
     Args:
         in_keys: observation entries to transform. Defaults to every floating-point and
-            every ``uint8`` (image) entry of the observation spec; integer counters and
-            boolean flags are left alone.
+            every ``uint8`` (image) entry of the observation spec before the transform,
+            resolved when it joins the env, except a reward accumulator (``RewardSum``'s
+            ``episode_reward``) and a recorded executed action (see
+            :class:`~torchrl_mtc.envs._observation_keys.ObservationKeysTransform`); integer
+            counters and boolean flags are left alone.
         out_keys: where to write the transformed values. Defaults to ``in_keys`` (in
             place); other keys keep the env's own values beside the transformed ones.
     """
@@ -85,16 +90,7 @@ class ObservationStateTransform(Transform, metaclass=abc.ABCMeta):
         out_keys: list[NestedKey] | None = None,
         **kwargs: Any,
     ) -> None:
-        if in_keys is None and out_keys is not None:
-            raise ValueError("out_keys needs explicit in_keys to pair with.")
-        super().__init__(
-            in_keys=in_keys, out_keys=in_keys if out_keys is None else out_keys, **kwargs
-        )
-        if len(self.in_keys) != len(self.out_keys):
-            raise ValueError(
-                f"in_keys and out_keys must have the same length, got {self.in_keys} "
-                f"and {self.out_keys}."
-            )
+        super().__init__(in_keys, out_keys, **kwargs)
         self._state: dict[NestedKey, Any] = {}
         self._keys_checked = False
 
@@ -112,14 +108,11 @@ class ObservationStateTransform(Transform, metaclass=abc.ABCMeta):
         """The spec of a transformed entry; the values stay in the input's space by default."""
         return spec.clone()
 
+    def _takes_by_default(self, spec: TensorSpec) -> bool:
+        return super()._takes_by_default(spec) or spec.dtype == torch.uint8
+
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        if not self.in_keys:
-            self.in_keys = self.out_keys = [
-                key
-                for key, spec in observation_spec.items(True, True)
-                if spec.dtype is not None
-                and (spec.dtype.is_floating_point or spec.dtype == torch.uint8)
-            ]
+        self._resolve_in_keys(observation_spec)
         for in_key, out_key in zip(self.in_keys, self.out_keys, strict=True):
             observation_spec[out_key] = self._output_spec(observation_spec[in_key])
         self._keys_checked = True

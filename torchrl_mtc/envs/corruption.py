@@ -191,7 +191,10 @@ class DroppedObservations(_ObservationEvents):
         probability: the probability ``p`` in ``[0, 1]`` that an entry starts a drop.
         duration: observations a drop lasts (an integer >= 1).
         in_keys: observation entries to corrupt. Defaults to every floating-point and every
-            ``uint8`` (image) entry of the observation spec.
+            ``uint8`` (image) entry of the observation spec before the transform, resolved
+            when it joins the env, except a reward accumulator (``RewardSum``'s
+            ``episode_reward``) and a recorded executed action (an action transform's
+            ``executed_action_key``).
         out_keys: where to write the corrupted values. Defaults to ``in_keys`` (in place).
 
     Raises:
@@ -261,7 +264,10 @@ class StuckObservations(_ObservationEvents):
         probability: the probability ``p`` in ``[0, 1]`` that an entry sticks.
         duration: observations a stuck entry holds its value (an integer >= 1).
         in_keys: observation entries to corrupt. Defaults to every floating-point and every
-            ``uint8`` (image) entry of the observation spec.
+            ``uint8`` (image) entry of the observation spec before the transform, resolved
+            when it joins the env, except a reward accumulator (``RewardSum``'s
+            ``episode_reward``) and a recorded executed action (an action transform's
+            ``executed_action_key``).
         out_keys: where to write the corrupted values. Defaults to ``in_keys`` (in place).
 
     Raises:

@@ -68,7 +68,10 @@ class ObservationDelay(ObservationStateTransform):
     Args:
         steps: the delay in env steps (an integer >= 0).
         in_keys: observation entries to delay. Defaults to every floating-point and every
-            ``uint8`` (image) entry of the observation spec.
+            ``uint8`` (image) entry of the observation spec before the transform, resolved
+            when it joins the env, except a reward accumulator (``RewardSum``'s
+            ``episode_reward``) and a recorded executed action (an action transform's
+            ``executed_action_key``).
         out_keys: where to write the delayed values. Defaults to ``in_keys`` (in place);
             other keys keep the current observation beside the delayed one.
 

@@ -311,8 +311,9 @@ def apply_perturbations(
         action_dropped_duration: its duration (steps).
         action_delay: :class:`ActionDelay` steps.
         observation_keys: entries the observation perturbations fall on; defaults to
-            every floating-point observation entry (and, for the dropped, stuck and
-            delayed observations, every ``uint8`` image).
+            every floating-point observation entry of ``env`` (and, for the dropped,
+            stuck and delayed observations, every ``uint8`` image) but a reward
+            accumulator (``RewardSum``'s ``episode_reward``) and a recorded executed action.
         executed_action_key: where the action transform closest to the env records the
             executed action.
 

@@ -9,6 +9,7 @@ from tensordict import NestedKey, TensorDictBase
 from torchrl.data import Composite, Unbounded
 
 from torchrl_mtc.envs._gaussian import GaussianNoiseTransform
+from torchrl_mtc.envs._observation_keys import ObservationKeysTransform
 from torchrl_mtc.envs._validation import format_values
 
 
@@ -19,7 +20,7 @@ def _broadcasts_to(shape: torch.Size, target: torch.Size) -> bool:
         return False
 
 
-class ObservationNoise(GaussianNoiseTransform):
+class ObservationNoise(ObservationKeysTransform, GaussianNoiseTransform):
     """Adds Gaussian noise ``N(0, std^2)`` to observations, at reset and at every step.
 
     The policy sees the noisy observation (the paper's robustness protocol,
@@ -32,7 +33,11 @@ class ObservationNoise(GaussianNoiseTransform):
             dimension (broadcast against the last dimension). ``0`` leaves the
             observations untouched.
         in_keys: observation entries to perturb. Defaults to every
-            floating-point entry of the observation spec.
+            floating-point entry of the observation spec before the transform,
+            resolved when it joins the env, except a reward accumulator
+            (``RewardSum``'s ``episode_reward``) and a recorded executed action
+            (an action transform's ``executed_action_key``); see
+            :class:`~torchrl_mtc.envs._observation_keys.ObservationKeysTransform`.
         out_keys: where to write the noisy values. Defaults to ``in_keys``
             (in place). Give other keys to keep the clean values beside the
             noisy ones; the new keys are added to the observation spec.
@@ -52,6 +57,10 @@ class ObservationNoise(GaussianNoiseTransform):
         ... )
         >>> sorted(env.observation_spec.keys())
         ['noisy_observation', 'observation']
+        >>> from torchrl.envs import DMControlEnv, RewardSum
+        >>> env = TransformedEnv(DMControlEnv("cartpole", "swingup"), RewardSum())
+        >>> env.append_transform(ObservationNoise(0.1)).transform[-1].in_keys
+        ['position', 'velocity']
     """
 
     def __init__(
@@ -60,19 +69,9 @@ class ObservationNoise(GaussianNoiseTransform):
         in_keys: Sequence[NestedKey] | None = None,
         out_keys: Sequence[NestedKey] | None = None,
     ) -> None:
-        if in_keys is None and out_keys is not None:
-            raise ValueError("out_keys needs explicit in_keys to pair with.")
         super().__init__(
-            std,
-            in_keys=in_keys,
-            out_keys=in_keys if out_keys is None else out_keys,
-            seed_salt=f"ObservationNoise{in_keys!r}{out_keys!r}",
+            in_keys, out_keys, std=std, seed_salt=f"ObservationNoise{in_keys!r}{out_keys!r}"
         )
-        if len(self.in_keys) != len(self.out_keys):
-            raise ValueError(
-                f"in_keys and out_keys must have the same length, got {self.in_keys} "
-                f"and {self.out_keys}."
-            )
 
     def _cache_std(self) -> None:
         super()._cache_std()
@@ -93,12 +92,7 @@ class ObservationNoise(GaussianNoiseTransform):
         return self._call(tensordict_reset)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        if not self.in_keys:
-            self.in_keys = self.out_keys = [
-                key
-                for key, spec in observation_spec.items(True, True)
-                if spec.dtype is not None and spec.dtype.is_floating_point
-            ]
+        self._resolve_in_keys(observation_spec)
         for in_key, out_key in zip(self.in_keys, self.out_keys, strict=True):
             spec = observation_spec[in_key]
             if not _broadcasts_to(self._std.shape, spec.shape):
