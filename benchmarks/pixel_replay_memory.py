@@ -48,7 +48,7 @@ def main() -> None:
     capacity = args.transitions
     env = make_dmc_pixel_env("cartpole", "swingup", frame_stack=FRAME_STACK)
     collector = Collector(env, None, frames_per_batch=50, total_frames=capacity)
-    naive = make_slice_replay_buffer(capacity, history_length=3, num_slices=32)
+    naive = make_slice_replay_buffer(capacity, slice_length=3, num_slices=32)
     compact = make_pixel_slice_replay_buffer(capacity, 3, 32, pixels_key="pixels")
     for batch in collector:
         naive.extend(batch)

@@ -98,7 +98,7 @@ def test_history_one_is_todays_actor_env_and_loss():
         assert all(torch.equal(ours[key], theirs[key]) for key in ours.keys(True, True))
 
     networks, batch = _collect(1, 40)
-    replay = make_slice_replay_buffer(100, history_length=3, num_slices=8)
+    replay = make_slice_replay_buffer(100, slice_length=3, num_slices=8)
     replay.extend(batch)
     sample = replay.sample()
     losses = []
@@ -114,7 +114,7 @@ def test_history_one_is_todays_actor_env_and_loss():
 def test_history_loss_trains_encoder_and_policy_from_real_slices():
     networks, batch = _collect(3, 60)
     assert networks.actor.in_keys == ["observation_history"]
-    replay = make_slice_replay_buffer(1000, history_length=4, num_slices=16, trained_positions=2)
+    replay = make_slice_replay_buffer(1000, slice_length=5, num_slices=16)
     replay.extend(batch.exclude("observation_history", ("next", "observation_history")))
     torch.manual_seed(0)
     sample = replay.sample()
@@ -141,7 +141,7 @@ def test_the_loss_reads_the_history_the_actor_saw():
     networks, batch = _collect(3, 60)
     encoder = networks.encoder
     encoder.log_std_min, encoder.log_std_max = -31.0, -30.0
-    replay = make_slice_replay_buffer(1000, history_length=4, num_slices=32, trained_positions=2)
+    replay = make_slice_replay_buffer(1000, slice_length=5, num_slices=32)
     replay.extend(batch)
     torch.manual_seed(0)
     sample = replay.sample()

@@ -2,8 +2,10 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import inspect  # noqa: E402
 import math  # noqa: E402
 import pickle  # noqa: E402
+import warnings  # noqa: E402
 from functools import partial  # noqa: E402
 
 import pytest  # noqa: E402
@@ -249,10 +251,14 @@ def test_multi_env_collector_keeps_every_episode_whole():
 
 
 def test_trained_positions_lengthen_the_slices(collected):
-    _, data = collected
-    buffer = make_slice_replay_buffer(1000, HISTORY, num_slices=16, trained_positions=3)
+    env, data = collected
+    buffer = make_history_replay_buffer(1000, HISTORY, num_slices=16, trained_positions=3)
     buffer.extend(data)
-    assert buffer.sample().shape == (16, HISTORY + 2)
+    networks = make_mtc_networks(env.observation_spec["observation"].shape[-1], env.action_spec)
+    loss = make_loss("mtc", networks, history_length=HISTORY, trained_positions=3)
+    assert buffer.sample().shape == (16, HISTORY + 2) == (16, loss.slice_length)
+    # TorchRL's batch_size counts the steps sampled, not the 16 * 3 transitions trained
+    assert buffer.batch_size == 16 * loss.slice_length
 
 
 def test_loss_trains_on_sampled_slices_from_a_real_env(collected):
@@ -383,7 +389,7 @@ def test_as_slices_views_flat_batches():
     flat = TensorDict({"x": torch.arange(12)}, [12])
     assert as_slices(flat, 4)["x"].tolist() == [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9, 10, 11]]
     with pytest.raises(
-        ValueError, match="12 items is not a whole number of slices of history_length=5"
+        ValueError, match="12 items is not a whole number of slices of slice_length=5"
     ):
         as_slices(flat, 5)
     with pytest.raises(ValueError, match=r"batch_size=\[3, 4\]"):
@@ -394,36 +400,31 @@ def test_as_slices_views_flat_batches():
     "kwargs, message",
     [
         (
-            dict(capacity=0, history_length=4, num_slices=2),
+            dict(capacity=0, slice_length=4, num_slices=2),
             "capacity must be a positive integer, got 0",
         ),
         (
-            dict(capacity=10, history_length=0, num_slices=2),
-            "history_length must be a positive integer, got 0",
+            dict(capacity=10, slice_length=0, num_slices=2),
+            "slice_length must be a positive integer, got 0",
         ),
         (
-            dict(capacity=10, history_length=4, num_slices=-1),
+            dict(capacity=10, slice_length=4, num_slices=-1),
             "num_slices must be a positive integer, got -1",
         ),
         (
-            dict(capacity=10, history_length=4, num_slices=2, trained_positions=0),
-            "trained_positions must be a positive integer, got 0",
+            dict(capacity=3, slice_length=4, num_slices=2),
+            "slices of slice_length=4 steps cannot exceed the buffer capacity=3",
         ),
         (
-            dict(capacity=3, history_length=4, num_slices=2),
-            r"4 steps \(history_length=4 \+ trained_positions=1 - 1\) cannot exceed the buffer "
-            "capacity=3",
-        ),
-        (
-            dict(capacity=10, history_length=4, num_slices=2, prefetch=-1),
+            dict(capacity=10, slice_length=4, num_slices=2, prefetch=-1),
             "prefetch must be a number of batches >= 0, got -1",
         ),
         (
-            dict(capacity=10, history_length=4, num_slices=2, pin_memory=True),
+            dict(capacity=10, slice_length=4, num_slices=2, pin_memory=True),
             "pin_memory=True stages batches for a CUDA device; got device=None",
         ),
         (
-            dict(capacity=10, history_length=4, num_slices=2, pin_memory=True, device="cpu"),
+            dict(capacity=10, slice_length=4, num_slices=2, pin_memory=True, device="cpu"),
             "pin_memory=True stages batches for a CUDA device; got device='cpu'",
         ),
     ],
@@ -431,6 +432,19 @@ def test_as_slices_views_flat_batches():
 def test_bad_buffer_arguments(kwargs, message):
     with pytest.raises(ValueError, match=message):
         make_slice_replay_buffer(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(history_length=0), "history_length must be a positive integer, got 0"),
+        (dict(history_length=4, trained_positions=0), "trained_positions must be a positive"),
+        (dict(history_length=4, trained_positions=8), "slice_length=11 steps cannot exceed"),
+    ],
+)
+def test_bad_history_buffer_arguments(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        make_history_replay_buffer(10, num_slices=2, **kwargs)
 
 
 def test_sampler_errors_name_the_bad_value():
@@ -448,3 +462,136 @@ def test_sampler_errors_name_the_bad_value():
     unlabelled.extend(TensorDict({"x": torch.zeros(3)}, [3]))
     with pytest.raises(KeyError, match="no trajectory ids"):
         unlabelled.sample()
+
+
+def _configuration(buffer):
+    """What a slice buffer is built from: storage, sampler, batch size and transforms."""
+    return (
+        type(buffer.storage).__name__,
+        buffer.storage.max_size,
+        type(buffer.sampler).__name__,
+        buffer.sampler.slice_len,
+        buffer.sampler.traj_key,
+        buffer.batch_size,
+        repr(list(buffer.transform)),
+    )
+
+
+def _sampled(buffer, seed=0):
+    for batch in collector_batches([[5, 2, 9], [13]], 10, 3):
+        buffer.extend(batch)
+    torch.manual_seed(seed)
+    return buffer.sample()
+
+
+def test_slice_length_names_the_steps_of_a_slice():
+    assert list(inspect.signature(make_slice_replay_buffer).parameters)[:3] == [
+        "capacity",
+        "slice_length",
+        "num_slices",
+    ]
+    assert list(inspect.signature(as_slices).parameters)[:2] == ["batch", "slice_length"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        buffer = make_slice_replay_buffer(100, slice_length=6, num_slices=4)
+        viewed = as_slices(TensorDict({"x": torch.arange(12)}, [12]), slice_length=4)
+    assert buffer.batch_size == 4 * 6
+    assert _sampled(buffer).shape == (4, 6)
+    assert viewed.shape == (3, 4)
+
+
+@pytest.mark.parametrize(
+    "former_args, former_kwargs, slice_length, message",
+    [
+        (
+            (100,),
+            dict(history_length=6, num_slices=4),
+            6,
+            r"make_slice_replay_buffer's history_length is deprecated .*pass slice_length=6 instead",
+        ),
+        (
+            (100,),
+            dict(history_length=4, num_slices=4, trained_positions=3),
+            6,
+            r"history_length and trained_positions are deprecated .*pass slice_length=6 instead",
+        ),
+        (
+            (100, 4, 4),
+            dict(trained_positions=3),
+            6,
+            r"trained_positions is deprecated .*slice_length=6 .*= 4 \+ 3 - 1",
+        ),
+    ],
+    ids=["history_length", "history_length-trained_positions", "positional-trained_positions"],
+)
+def test_former_buffer_arguments_warn_and_build_the_same_buffer(
+    former_args, former_kwargs, slice_length, message
+):
+    with pytest.warns(DeprecationWarning, match=message) as record:
+        former = make_slice_replay_buffer(*former_args, **former_kwargs)
+    assert [warning.filename for warning in record] == [__file__]
+    current = make_slice_replay_buffer(100, slice_length=slice_length, num_slices=4)
+    assert _configuration(former) == _configuration(current)
+    assert (_sampled(former) == _sampled(current)).all()
+
+
+def test_readme_buffer_call_still_works():
+    with pytest.warns(DeprecationWarning, match="pass slice_length=8 instead"):
+        former = make_slice_replay_buffer(capacity=100_000, history_length=8, num_slices=32)
+    current = make_slice_replay_buffer(capacity=100_000, slice_length=8, num_slices=32)
+    assert _configuration(former) == _configuration(current)
+    assert former.batch_size == 32 * 8
+
+
+def test_former_as_slices_argument_warns_and_views_the_same():
+    flat = TensorDict({"x": torch.arange(12)}, [12])
+    with pytest.warns(DeprecationWarning, match="as_slices's history_length is deprecated"):
+        former = as_slices(flat, history_length=4)
+    assert torch.equal(former["x"], as_slices(flat, slice_length=4)["x"])
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (
+            lambda: make_slice_replay_buffer(100, slice_length=4, num_slices=2, history_length=4),
+            "make_slice_replay_buffer\\(\\) got slice_length and history_length",
+        ),
+        (
+            lambda: make_slice_replay_buffer(100, 4, 2, history_length=4),
+            "make_slice_replay_buffer\\(\\) got slice_length and history_length",
+        ),
+        (
+            lambda: make_slice_replay_buffer(
+                100, slice_length=5, num_slices=2, trained_positions=2
+            ),
+            "make_slice_replay_buffer\\(\\) got slice_length and trained_positions",
+        ),
+        (
+            lambda: as_slices(TensorDict({}, [8]), 4, history_length=4),
+            "as_slices\\(\\) got slice_length and history_length",
+        ),
+    ],
+    ids=["keyword", "positional", "trained_positions", "as_slices"],
+)
+def test_slice_length_and_a_former_argument_together_raise(call, message):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(TypeError, match=message):
+            call()
+
+
+def test_former_arguments_are_checked_under_their_names():
+    with pytest.raises(ValueError, match="history_length must be a positive integer, got 0"):
+        make_slice_replay_buffer(10, history_length=0, num_slices=2)
+    with pytest.raises(ValueError, match="trained_positions must be a positive integer, got 0"):
+        make_slice_replay_buffer(10, 4, 2, trained_positions=0)
+
+
+def test_history_builder_defaults_the_observation_key_like_a_state_buffer():
+    parameter = inspect.signature(make_history_replay_buffer).parameters["observation_key"]
+    assert (parameter.default, parameter.kind) == ("observation", parameter.KEYWORD_ONLY)
+    buffer = make_history_replay_buffer(100, 6, 4)
+    assert _configuration(buffer) == _configuration(make_slice_replay_buffer(100, 6, 4))
+    with pytest.raises(ValueError, match="observation 'observation' is not a frame stack"):
+        make_history_replay_buffer(100, 6, 4, random_shift=4)

@@ -9,7 +9,11 @@ from tensordict.utils import NestedKey
 
 from torchrl_mtc.data.augmentation import RandomShiftTransform
 from torchrl_mtc.data.pixel_replay import make_pixel_slice_replay_buffer
-from torchrl_mtc.data.replay import HistoryReplayBuffer, make_slice_replay_buffer
+from torchrl_mtc.data.replay import (
+    HistoryReplayBuffer,
+    _history_slice_length,
+    make_slice_replay_buffer,
+)
 
 
 def make_history_replay_buffer(
@@ -17,7 +21,7 @@ def make_history_replay_buffer(
     history_length: int,
     num_slices: int,
     *,
-    observation_key: NestedKey,
+    observation_key: NestedKey = "observation",
     trained_positions: int = 1,
     frame_stack: int | None = None,
     random_shift: int = 0,
@@ -28,24 +32,48 @@ def make_history_replay_buffer(
 ) -> HistoryReplayBuffer:
     """``[num_slices, L]`` slices of stored transitions, as ``MTCLoss`` takes them.
 
-    ``L = history_length + trained_positions - 1``; the last step of each slice is uniform over
-    the stored transitions (:class:`~torchrl_mtc.data.HistorySliceSampler`). With
-    ``frame_stack`` (stacked RGB frames under ``observation_key``) each rendered frame is
-    stored once (:class:`~torchrl_mtc.data.pixel_replay.FramePool`) and ``random_shift > 0``
-    shifts every sampled slice by up to that many pixels
+    ``L = history_length + trained_positions - 1`` (``MTCLoss.slice_length``); the last step of
+    each slice is uniform over the stored transitions
+    (:class:`~torchrl_mtc.data.HistorySliceSampler`). With ``frame_stack`` (stacked RGB frames
+    under ``observation_key``) each rendered frame is stored once
+    (:class:`~torchrl_mtc.data.pixel_replay.FramePool`) and ``random_shift > 0`` shifts every
+    sampled slice by up to that many pixels
     (:class:`~torchrl_mtc.data.augmentation.RandomShiftTransform`, observation and next
     observation alike). Without it, transitions are stored as they come
     (:func:`~torchrl_mtc.data.make_slice_replay_buffer`).
 
-    ``prefetch`` batches are prepared in background threads; ``pin_memory=True`` (with a CUDA
-    ``device``) copies them to page-locked memory there and on to the GPU without blocking.
+    ``rb.batch_size`` is ``num_slices * L``, the steps a sample reads (TorchRL's count), not the
+    transitions an update trains: ``MTCLoss`` trains the last ``trained_positions`` real steps of
+    each slice, ``num_slices * trained_positions`` per batch, so for ``B`` trained transitions
+    per update take ``num_slices = B // trained_positions`` (the recipe's ``env.batch_size //
+    algo.trained_positions``).
+
     ``dumps(folder)`` and ``loads(folder)`` save and restore the whole buffer without pickles
     (:class:`~torchrl_mtc.data.HistoryReplayBuffer`).
 
+    Args:
+        capacity: number of transitions stored.
+        history_length: H, the history of a trained step (``MTCLoss``'s ``history_length``).
+        num_slices: slices per batch.
+
+    Keyword Args:
+        observation_key: the observation entry, stacked frames with ``frame_stack``. Defaults to
+            ``"observation"``.
+        trained_positions: K, the trained steps at the end of each slice (``MTCLoss``'s
+            ``trained_positions``). Defaults to 1.
+        frame_stack: frames per observation of a pixel observation; ``None`` for states.
+        random_shift: the pixels a pixel slice is shifted by, at most. Defaults to 0.
+        scratch_dir: if given, memory-mapped storage on disk there (for buffers larger than RAM).
+        device: where sampled batches go.
+        pin_memory: stage batches in page-locked memory, in the prefetch threads if any, for a
+            non-blocking copy to a CUDA ``device``.
+        prefetch: number of batches prepared in background threads.
+
     Examples:
-        >>> rb = make_history_replay_buffer(1000, 8, 32, observation_key="observation")
-        >>> rb.batch_size
-        256
+        >>> rb = make_history_replay_buffer(1000, history_length=8, num_slices=32,
+        ...                                 trained_positions=2)
+        >>> rb.batch_size  # 32 slices of 8 + 2 - 1 steps; 32 * 2 trained transitions
+        288
     """
     if frame_stack is None:
         if random_shift:
@@ -55,9 +83,8 @@ def make_history_replay_buffer(
             )
         return make_slice_replay_buffer(
             capacity,
-            history_length,
+            _history_slice_length(history_length, trained_positions),
             num_slices,
-            trained_positions=trained_positions,
             scratch_dir=scratch_dir,
             device=device,
             pin_memory=pin_memory,

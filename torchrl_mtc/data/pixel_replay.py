@@ -30,6 +30,7 @@ from torchrl.envs import Transform
 from torchrl_mtc.data.replay import (
     TRAJECTORY_KEY,
     HistoryReplayBuffer,
+    _history_slice_length,
     batch_mover,
     make_slice_replay_buffer,
 )
@@ -296,22 +297,27 @@ def make_pixel_slice_replay_buffer(
     pin_memory: bool = False,
     prefetch: int | None = None,
 ) -> HistoryReplayBuffer:
-    """:func:`~torchrl_mtc.data.make_slice_replay_buffer` for frame stacks, each frame stored once.
+    """The history slices of :func:`~torchrl_mtc.data.make_slice_replay_buffer` for frame stacks.
 
-    ``sample()`` returns ``[num_slices, L]`` slices (``L = history_length + trained_positions -
-    1``) with the keys and values a buffer storing whole stacks returns (``pixels`` and
-    ``("next", "pixels")`` uint8 ``[3 * frame_stack, 84, 84]``, ``("collector", "mask")``, ...),
-    rebuilt by a :class:`FramePool`, then ``augmentation`` (e.g. ``RandomShiftTransform(4)``),
-    then moved to ``device``. Extend it with flat ``[T]`` collector batches (multi-env batches
+    Each frame is stored once. ``sample()`` returns ``[num_slices, L]`` slices (``L =
+    history_length + trained_positions - 1``, ``MTCLoss.slice_length``) with the keys and values
+    a buffer storing whole stacks returns (``pixels`` and ``("next", "pixels")`` uint8
+    ``[3 * frame_stack, 84, 84]``, ``("collector", "mask")``, ...), rebuilt by a
+    :class:`FramePool`, then ``augmentation`` (e.g. ``RandomShiftTransform(4)``), then moved to
+    ``device``. Extend it with flat ``[T]`` collector batches (multi-env batches
     flattened env-major, ``data.reshape(-1)``). Its dumps hold the pool's frames.
 
     A stored transition costs one frame plus ``frame_stack + 1`` int64 ids, and each episode
     ``frame_stack`` more frames (its first observation), instead of ``2 * frame_stack`` frames.
 
+    ``rb.batch_size`` is ``num_slices * L``, the steps a sample reads; an ``MTCLoss`` update
+    trains the last ``trained_positions`` real steps of each slice, ``num_slices *
+    trained_positions`` transitions.
+
     Args:
         capacity: number of transitions stored.
         history_length: H, the history of a trained step.
-        num_slices: B, slices per batch.
+        num_slices: slices per batch.
         trained_positions: K, the number of trained steps at the end of each slice.
         frame_stack: frames per observation.
         frame_capacity: frames the pool holds. It must cover the frames of the stored
@@ -353,9 +359,8 @@ def make_pixel_slice_replay_buffer(
     scratch = None if scratch_dir is None else Path(scratch_dir)
     rb = make_slice_replay_buffer(
         capacity,
-        history_length,
+        _history_slice_length(history_length, trained_positions),
         num_slices,
-        trained_positions=trained_positions,
         traj_key=traj_key,
         scratch_dir=None if scratch is None else scratch / "transitions",
         prefetch=prefetch,

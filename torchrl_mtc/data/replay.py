@@ -12,8 +12,11 @@ padding never enters a history. See ``docs/replay.md``.
 
 from __future__ import annotations
 
+import functools
+import warnings
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -24,6 +27,8 @@ from torchrl.data.replay_buffers.storages import Storage
 from torchrl_mtc.data.history_sampler import MASK_KEY, TRAJECTORY_KEY, HistorySliceSampler
 from torchrl_mtc.data.safe_dump import DumpFormatError, load_state, save_state
 from torchrl_mtc.modules._layers import check_positive_int
+
+_R = TypeVar("_R")
 
 
 class HistoryReplayBuffer(TensorDictReplayBuffer):
@@ -170,30 +175,103 @@ def batch_mover(device: torch.device | str | None, pin_memory: bool = False) -> 
     return _ToDevice(device, pin_memory)
 
 
+def _history_slice_length(history_length: int, trained_positions: int = 1) -> int:
+    """L = ``history_length + trained_positions - 1``, the steps of the slices ``MTCLoss`` takes.
+
+    The slice length of ``MTCLoss(history_length=H, trained_positions=K)`` (its
+    ``slice_length``), both arguments checked.
+    """
+    check_positive_int("history_length", history_length)
+    check_positive_int("trained_positions", trained_positions)
+    return history_length + trained_positions - 1
+
+
+def _former_slice_arguments(*former: str) -> Callable[[Callable[..., _R]], Callable[..., _R]]:
+    """Lets a function whose second parameter is now ``slice_length`` take its ``former`` ones.
+
+    Until the next release ``history_length=H`` (and ``trained_positions=K``, which lengthened the
+    slices) keep their former meaning, ``slice_length = H + K - 1``, with a
+    ``DeprecationWarning``; a call that passes ``slice_length`` as well raises ``TypeError``.
+    """
+
+    def decorate(function: Callable[..., _R]) -> Callable[..., _R]:
+        name = function.__name__
+
+        @functools.wraps(function)
+        def wrapper(*args: Any, **kwargs: Any) -> _R:
+            passed = {key: kwargs.pop(key) for key in former if key in kwargs}
+            if not passed:
+                return function(*args, **kwargs)
+            positional = len(args) > 1
+            if "slice_length" in kwargs or (positional and "history_length" in passed):
+                raise TypeError(
+                    f"{name}() got slice_length and {' and '.join(passed)}, its former "
+                    f"argument{'s' if len(passed) > 1 else ''}; pass slice_length alone, the "
+                    "number of steps of a slice (history_length + trained_positions - 1 for "
+                    "MTCLoss)."
+                )
+            history_length = args[1] if positional else passed.get("history_length")
+            if history_length is None:
+                return function(*args, **kwargs)  # raises for the missing slice_length
+            trained_positions = passed.get("trained_positions", 1)
+            slice_length = _history_slice_length(history_length, trained_positions)
+            formula = (
+                f" (history_length + trained_positions - 1 = {history_length} + "
+                f"{trained_positions} - 1)"
+                if "trained_positions" in passed
+                else ""
+            )
+            warnings.warn(
+                f"{name}'s {' and '.join(passed)} {'are' if len(passed) > 1 else 'is'} "
+                f"deprecated and will be removed in the next release; pass "
+                f"slice_length={slice_length} instead, the number of steps of a slice{formula}.",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            if positional:
+                args = (args[0], slice_length, *args[2:])
+            else:
+                kwargs["slice_length"] = slice_length
+            return function(*args, **kwargs)
+
+        return wrapper
+
+    return decorate
+
+
+@_former_slice_arguments("history_length", "trained_positions")
 def make_slice_replay_buffer(
     capacity: int,
-    history_length: int,
+    slice_length: int,
     num_slices: int,
     *,
-    trained_positions: int = 1,
     traj_key: NestedKey = TRAJECTORY_KEY,
     scratch_dir: str | Path | None = None,
     device: torch.device | str | None = None,
     pin_memory: bool = False,
     prefetch: int | None = None,
 ) -> HistoryReplayBuffer:
-    """A replay buffer whose ``sample()`` returns ``[num_slices, L]`` history slices.
+    """A replay buffer whose ``sample()`` returns ``[num_slices, slice_length]`` history slices.
 
-    ``L = history_length + trained_positions - 1``: the slices a loss needs to train the last
-    ``trained_positions`` steps of each slice with ``history_length``-step histories. Slices
-    are drawn by :class:`~torchrl_mtc.data.history_sampler.HistorySliceSampler`: their last
-    step is uniform over the stored transitions.
+    For ``MTCLoss`` pass ``slice_length=loss.slice_length``, ``history_length +
+    trained_positions - 1``: the loss trains the last ``trained_positions`` real steps of each
+    slice. Slices are drawn by :class:`~torchrl_mtc.data.history_sampler.HistorySliceSampler`:
+    their last step is uniform over the stored transitions.
+
+    ``rb.batch_size`` is ``num_slices * slice_length``: TorchRL counts the steps a sample reads,
+    which ``sample()`` returns as ``[num_slices, slice_length]`` (``rb.sample(n)`` takes ``n //
+    slice_length`` slices; ``n`` must be a multiple of ``slice_length``). It is not the number
+    of transitions an update trains: ``MTCLoss`` trains the last ``trained_positions`` real steps
+    of each slice, ``num_slices * trained_positions`` transitions per batch (a slice cut at an
+    episode start to fewer real steps trains those), so for ``B`` trained transitions per update
+    take ``num_slices = B // trained_positions``.
 
     Args:
         capacity: number of transitions stored.
-        history_length: H, the history of a trained step.
-        num_slices: B, slices per batch (the paper's batch size).
-        trained_positions: K, the number of trained steps at the end of each slice.
+        slice_length: L, the steps of a slice.
+        num_slices: slices per batch (with ``trained_positions=1``, the paper's batch size).
+
+    Keyword Args:
         traj_key: the trajectory id written by TorchRL collectors; slices follow it.
         scratch_dir: if given, memory-mapped storage on disk there (for buffers larger than RAM).
         device: where sampled batches go.
@@ -201,25 +279,26 @@ def make_slice_replay_buffer(
             ``device``.
         prefetch: number of batches prepared in background threads.
 
+    The former ``history_length=H`` (and ``trained_positions=K``), for ``slice_length=H + K - 1``,
+    work until the next release, with a ``DeprecationWarning``.
+
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> rb = make_slice_replay_buffer(1000, history_length=4, num_slices=8)
+        >>> rb = make_slice_replay_buffer(1000, slice_length=4, num_slices=8)
         >>> steps = TensorDict({"step": torch.arange(20),
         ...                     "collector": {"traj_ids": torch.zeros(20, dtype=torch.long)}}, [20])
         >>> _ = rb.extend(steps)
-        >>> rb.sample().shape
-        torch.Size([8, 4])
+        >>> rb.sample().shape, rb.batch_size
+        (torch.Size([8, 4]), 32)
     """
     check_positive_int("capacity", capacity)
-    check_positive_int("history_length", history_length)
+    check_positive_int("slice_length", slice_length)
     check_positive_int("num_slices", num_slices)
-    check_positive_int("trained_positions", trained_positions)
-    slice_len = history_length + trained_positions - 1
-    if slice_len > capacity:
+    if slice_length > capacity:
         raise ValueError(
-            f"slices of {slice_len} steps (history_length={history_length} + trained_positions="
-            f"{trained_positions} - 1) cannot exceed the buffer capacity={capacity}."
+            f"slices of slice_length={slice_length} steps cannot exceed the buffer "
+            f"capacity={capacity}."
         )
     if prefetch is not None and (
         not isinstance(prefetch, int) or isinstance(prefetch, bool) or prefetch < 0
@@ -231,8 +310,8 @@ def make_slice_replay_buffer(
         storage = LazyTensorStorage(capacity, device="cpu")
     return HistoryReplayBuffer(
         storage=storage,
-        sampler=HistorySliceSampler(slice_len, traj_key=traj_key),
-        batch_size=num_slices * slice_len,
+        sampler=HistorySliceSampler(slice_length, traj_key=traj_key),
+        batch_size=num_slices * slice_length,
         prefetch=prefetch,
         transform=batch_mover(device, pin_memory),
     )
@@ -245,23 +324,25 @@ _SLICE_LAYOUTS = (
 )
 
 
+@_former_slice_arguments("history_length")
 def as_slices(
     batch: TensorDictBase,
-    history_length: int,
+    slice_length: int,
     *,
     traj_key: NestedKey = TRAJECTORY_KEY,
     mask_key: NestedKey = MASK_KEY,
     done_key: NestedKey | None = ("next", "done"),
 ) -> TensorDictBase:
-    """Views a flat ``[B * H]`` batch of consecutive H-step slices as ``[B, H]``, checked.
+    """Views a flat ``[B * L]`` batch of consecutive L-step slices as ``[B, L]``, checked.
 
-    For TorchRL's ``SliceSampler(slice_len=H)`` with ``strict_length=True`` (full slices only) or
-    with ``strict_length=False, pad_output=True`` (short slices padded to H, with
+    ``slice_length`` is L, the steps of a slice (``loss.slice_length`` for ``MTCLoss``). For
+    TorchRL's ``SliceSampler(slice_len=L)`` with ``strict_length=True`` (full slices only) or
+    with ``strict_length=False, pad_output=True`` (short slices padded to L, with
     ``("collector", "mask")``). A ``SliceSampler(strict_length=False)`` without padding returns
     slices of different lengths back to back: a row of the view would join the end of one slice
     to the start of the next, a history that never happened. Such a batch is refused by
     :func:`check_slice_rows` (a row whose ``traj_key`` changes, or that goes on after a
-    ``done_key``, at a real step), even when its size happens to be a multiple of H.
+    ``done_key``, at a real step), even when its size happens to be a multiple of L.
 
     Keyword Args:
         traj_key: the trajectory id of each step. Defaults to ``("collector", "traj_ids")``.
@@ -270,6 +351,9 @@ def as_slices(
             ``("next", "done")`` at the last step of every slice, so this also catches two
             slices of one trajectory in a row. ``None`` checks trajectory ids only. Defaults to
             ``("next", "done")``.
+
+    The former name of ``slice_length``, ``history_length``, works until the next release, with a
+    ``DeprecationWarning``.
 
     Examples:
         >>> import torch
@@ -282,19 +366,19 @@ def as_slices(
         ...
         ValueError: row 1 of the [3, 2] batch of slices mixes two trajectories: ...
     """
-    check_positive_int("history_length", history_length)
+    check_positive_int("slice_length", slice_length)
     if batch.batch_dims != 1:
         raise ValueError(
-            f"as_slices expects a flat [B * H] batch, got batch_size={list(batch.batch_size)}."
+            f"as_slices expects a flat [B * L] batch, got batch_size={list(batch.batch_size)}."
         )
     size = batch.batch_size[0]
-    if size % history_length:
+    if size % slice_length:
         raise ValueError(
             f"a flat batch of {size} items is not a whole number of slices of "
-            f"history_length={history_length} (a SliceSampler with strict_length=False and no "
+            f"slice_length={slice_length} (a SliceSampler with strict_length=False and no "
             f"padding returns short slices); {_SLICE_LAYOUTS}."
         )
-    slices = batch.reshape(size // history_length, history_length)
+    slices = batch.reshape(size // slice_length, slice_length)
     check_slice_rows(slices, traj_key=traj_key, mask_key=mask_key, done_key=done_key)
     return slices
 

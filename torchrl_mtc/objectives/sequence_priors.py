@@ -667,7 +667,7 @@ class SequencePriorSACLoss(TwinCriticMixin, LossModule, metaclass=AbstractLossMe
             raise ValueError(
                 f"{name} takes a [B, H] batch of history slices with H = history_length = "
                 f"{self.history_length}; got batch_size={list(tensordict.batch_size)}. Sample "
-                "with make_slice_replay_buffer(capacity, history_length, num_slices)."
+                "with make_slice_replay_buffer(capacity, slice_length=history_length, num_slices)."
             )
         present = set(tensordict.keys(True, True))
         missing = [key for key in self.in_keys if key not in present]
