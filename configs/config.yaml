@@ -19,8 +19,9 @@ seed: 0
 device: auto
 # fp32, bf16 or auto. bf16: network forwards under bfloat16 autocast, densities, the bound,
 # targets, reductions and optimizer state in fp32; it pays on CUDA and on CPUs with AMX or
-# AVX512-BF16 and is emulated (2.6x slower than fp32, measured) on other CPUs. auto: bf16 where it
-# pays, else fp32; the run's config.yaml records the choice
+# AVX512-BF16 and is emulated (2.6x to 3.8x slower than fp32, measured) on other CPUs, where the
+# history LSTMs run in fp32 if oneDNN has no bf16 LSTM (no AVX512). auto: bf16 where it pays, else
+# fp32; the run's config.yaml and provenance.yaml record the choice
 precision: fp32
 # torch.compile the whole update (loss, backward, optimizer steps); the LSTMs become traceable ones
 compile: false

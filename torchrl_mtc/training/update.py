@@ -133,7 +133,8 @@ class UpdateStep:
         if bf16 and not cpu_has_native_bf16():
             warnings.warn(
                 "bfloat16 on a CPU without AMX or AVX512-BF16 is emulated: an MTC update (K = 8, "
-                "256 x 2) measured 2.6x slower than in float32 on such a CPU; use precision=fp32.",
+                "256 x 2) measured 2.6x (AVX512) to 3.8x (AVX2) slower than in float32 on such CPUs; "
+                "use precision=fp32.",
                 stacklevel=3,
             )
 
