@@ -14,21 +14,6 @@ env:
   family: dmc
   domain: walker
   task: stand
-algo:
-  name: mtc_fast_dual
-  preset: mtc
-  history_length: 8
-  trained_positions: 8
-  bound_weight: 1.0e-06
-  target_bound: -0.5
-  alpha_init: 1.0e-06
-  alpha_lr: 0.001
-  entropy_init: 0.1
-  target_entropy: auto
-  gamma: 0.99
-  loss_function: l2
-  fused_predictor_pass: true
-  stored_action_bound: false
 network:
   latent_dim: 30
   encoder_hidden:
@@ -48,6 +33,28 @@ network:
     feature_dim: 50
     num_conv_layers: 4
     num_filters: 32
+optim:
+  lr: 0.0001
+  tau: 0.01
+  target_update_interval: 2
+  utd_ratio: 1
+algo:
+  name: mtc_fast_dual
+  preset: mtc
+  history_length: 8
+  trained_positions: 8
+  policy_history: 1
+  bound_weight: 1.0e-06
+  target_bound: -0.5
+  alpha_init: 1.0e-06
+  alpha_lr: 0.001
+  fixed_alpha: false
+  entropy_init: 0.1
+  target_entropy: auto
+  gamma: 0.99
+  loss_function: l2
+  fused_predictor_pass: true
+  stored_action_bound: false
 collector:
   total_frames: 100000
   init_random_frames: 5000
@@ -59,11 +66,6 @@ replay:
   scratch_dir: null
   prefetch: null
   pin_memory: false
-optim:
-  lr: 0.0001
-  tau: 0.01
-  target_update_interval: 2
-  utd_ratio: 1
 eval:
   interval_frames: 10000
   episodes: 10
