@@ -38,6 +38,11 @@ _HYDRA_FILES = {"mtc_sac.log"}
 OmegaConf.register_new_resolver("run_dir", lambda resume, default: resume or default, replace=True)
 
 
+def _is_resumable(key: str) -> bool:
+    """Whether a resume may change the flattened config ``key`` (a ``RESUMABLE_KEYS`` entry or below one)."""
+    return any(key == allowed or key.startswith(allowed + ".") for allowed in RESUMABLE_KEYS)
+
+
 def _flatten(cfg: DictConfig) -> dict[str, Any]:
     flat: dict[str, Any] = {}
 
@@ -61,7 +66,7 @@ def config_differences(saved: DictConfig, current: DictConfig) -> list[str]:
     old, new = _flatten(saved), _flatten(current)
     differences = []
     for key in sorted(old):
-        if any(key == allowed or key.startswith(allowed + ".") for allowed in RESUMABLE_KEYS):
+        if _is_resumable(key):
             continue
         if old[key] != new.get(key, "<missing>"):
             differences.append(f"{key}: {old[key]!r} -> {new.get(key, '<missing>')!r}")
@@ -159,7 +164,7 @@ def resumed_changes(saved: DictConfig, current: DictConfig) -> dict[str, dict[st
     old, new = _flatten(saved), _flatten(current)
     changed = {}
     for key in sorted(set(old) | set(new)):
-        if key == "resume" or not any(key == k or key.startswith(k + ".") for k in RESUMABLE_KEYS):
+        if key == "resume" or not _is_resumable(key):
             continue
         if old.get(key) != new.get(key):
             changed[key] = {"old": old.get(key), "new": new.get(key)}
