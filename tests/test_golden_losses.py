@@ -1,0 +1,35 @@
+"""What the losses compute does not change: each preset's fp32 outputs and gradients, for the
+weights, batch and sampling seed recorded in ``fixtures/golden_losses.pt``, are bit for bit
+those of the commit that wrote the file (``fixtures/write_golden_losses.py``)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from tests.golden import GOLDEN_CASES, GOLDEN_PATH, build_case, loss_and_gradients
+
+GOLDEN = torch.load(GOLDEN_PATH, weights_only=True)
+
+
+def _mismatches(expected: dict[str, torch.Tensor], actual: dict[str, torch.Tensor]) -> list[str]:
+    problems = [f"{key}: missing" for key in expected if key not in actual]
+    problems += [f"{key}: not in the golden file" for key in actual if key not in expected]
+    for key in expected.keys() & actual.keys():
+        if not torch.equal(expected[key], actual[key]):
+            scale = expected[key].abs().max().clamp_min(1e-12)
+            difference = (expected[key].float() - actual[key].float()).abs().max() / scale
+            problems.append(f"{key}: differs (max relative difference {difference.item():.2e})")
+    return problems
+
+
+@pytest.mark.parametrize("name", list(GOLDEN_CASES))
+def test_loss_outputs_and_gradients_match_the_golden_file(name):
+    case = GOLDEN["cases"][name]
+    _, _, loss, _ = build_case(name)
+    loss.load_state_dict(case["state_dict"])
+    batch = TensorDict(case["batch"], batch_size=case["batch_size"])
+    outputs, gradients = loss_and_gradients(loss, batch)
+    problems = _mismatches(case["outputs"], outputs) + _mismatches(case["gradients"], gradients)
+    assert not problems, f"{name} (golden file of commit {GOLDEN['commit'][:10]}): " + "; ".join(problems)
