@@ -24,7 +24,6 @@ from mtc_sac_utils import (
     make_task_env,
     policy_metadata,
     seed_everything,
-    unstored_keys,
 )
 from omegaconf import DictConfig, OmegaConf
 from run_config import check_group_choices, config_errors, resolve_device
@@ -32,6 +31,7 @@ from run_folder import config_differences, prepare_run
 from torchrl.objectives import SoftUpdate
 from tqdm import tqdm
 
+from torchrl_mtc.data import unread_policy_entries
 from torchrl_mtc.evaluation import run_episodes
 from torchrl_mtc.objectives import (
     UNREGULARISED_PRESETS,
@@ -75,8 +75,8 @@ def main(cfg: DictConfig) -> None:
         optimizers = make_optimizers(
             loss_parameter_groups(loss), cfg.optim.lr, cfg.algo.get("alpha_lr"), capturable=cfg.cudagraphs
         )
-        replay = make_replay(cfg, spec, device)
-        unstored = unstored_keys(cfg, spec)
+        # the replay keeps only what the loss reads: not the actor's latents, Gaussian and log-prob
+        replay = make_replay(cfg, spec, device, unread_policy_entries(networks.actor, loss))
         checkpoints = CheckpointManager(run_dir / "checkpoints", cfg.checkpoint.keep_last)
         metrics = MetricsCSV(run_dir / "metrics.csv", METRIC_COLUMNS)
         logger = make_logger(cfg, run_dir)
@@ -151,7 +151,7 @@ def main(cfg: DictConfig) -> None:
         estimate = RunTimeEstimate(cfg.collector.total_frames, cfg.time_estimate_updates)
         for batch in collector:
             batch = progress.label_trajectories(batch)
-            replay.extend(batch.exclude(*unstored) if unstored else batch)
+            replay.extend(batch)
             progress.record_episodes(batch)
             if len(replay) >= cfg.collector.init_random_frames:
                 for _ in range(updates_per_batch):

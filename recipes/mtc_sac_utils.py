@@ -11,9 +11,9 @@ from typing import Any
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
-from tensordict.utils import NestedKey, unravel_key
+from tensordict.utils import NestedKey
 from torchrl.data import TensorDictReplayBuffer
-from torchrl.envs import EnvBase, ParallelEnv, SerialEnv
+from torchrl.envs import EnvBase, ExcludeTransform, ParallelEnv, SerialEnv
 from torchrl.objectives import LossModule
 from torchrl.record.loggers import Logger, get_logger
 
@@ -102,17 +102,10 @@ def loss_autocast(cfg: DictConfig) -> torch.dtype | None:
     return None
 
 
-def unstored_keys(cfg: DictConfig, spec: NetworkSpec) -> list[NestedKey]:
-    """The collected entries the replay leaves out: the actor's stacked observations for the
-    ``MTCLoss`` presets, whose loss rebuilds the policy's history from the replay slices (SAC's
-    loss reads them from the replay); none for a policy on the current observation."""
-    if spec.policy_history == 1 or cfg.algo.preset in UNREGULARISED_PRESETS:
-        return []
-    return [spec.actor_observation_key, unravel_key(("next", spec.actor_observation_key))]
-
-
-def make_replay(cfg: DictConfig, spec: NetworkSpec, device: torch.device) -> TensorDictReplayBuffer:
-    return make_history_replay_buffer(
+def make_replay(cfg: DictConfig, spec: NetworkSpec, device: torch.device, unstored: list[NestedKey]) -> TensorDictReplayBuffer:
+    """The run's replay; the collected entries ``unstored`` are left out when writing (and when
+    an older run folder's replay dump is loaded)."""
+    replay = make_history_replay_buffer(
         cfg.replay.capacity,
         cfg.algo.history_length,
         cfg.env.batch_size // cfg.algo.trained_positions,
@@ -125,6 +118,9 @@ def make_replay(cfg: DictConfig, spec: NetworkSpec, device: torch.device) -> Ten
         pin_memory=cfg.replay.pin_memory,
         prefetch=cfg.replay.prefetch,
     )
+    if unstored:
+        replay.append_transform(ExcludeTransform(*unstored, inverse=True))
+    return replay
 
 
 def make_logger(cfg: DictConfig, run_dir: Path) -> Logger | None:

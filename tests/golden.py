@@ -23,9 +23,9 @@ from mtc_sac_utils import (  # noqa: E402
     make_replay,
     make_task_env,
     seed_everything,
-    unstored_keys,
 )
 
+from torchrl_mtc.data import unread_policy_entries  # noqa: E402
 from torchrl_mtc.training import make_collector  # noqa: E402
 
 GOLDEN_PATH = Path(__file__).resolve().parent / "fixtures" / "golden_losses.pt"
@@ -65,13 +65,11 @@ def build_case(name: str) -> tuple[DictConfig, EnvBase, LossModule, torch.nn.Mod
 def collected_batch(cfg: DictConfig, env: EnvBase, loss: LossModule, actor: torch.nn.Module) -> TensorDictBase:
     """One replay sample after 120 random and 60 policy frames, stored as the recipe stores them."""
     spec = make_network_spec(cfg, env)
-    replay = make_replay(cfg, spec, torch.device("cpu"))
+    replay = make_replay(cfg, spec, torch.device("cpu"), unread_policy_entries(actor, loss))
     replay.set_rng(torch.Generator().manual_seed(0))
     collector = make_collector(env, actor, total_frames=180, frames_per_batch=60, init_random_frames=120)
-    unstored = unstored_keys(cfg, spec)
     for batch in collector:
-        batch = batch.reshape(-1)
-        replay.extend(batch.exclude(*unstored) if unstored else batch)
+        replay.extend(batch.reshape(-1))
     collector.shutdown()
     return replay.sample().exclude("index")
 

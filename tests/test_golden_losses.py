@@ -9,6 +9,7 @@ import torch
 from tensordict import TensorDict
 
 from tests.golden import GOLDEN_CASES, GOLDEN_PATH, build_case, loss_and_gradients
+from torchrl_mtc.data import unread_policy_entries
 
 GOLDEN = torch.load(GOLDEN_PATH, weights_only=True)
 
@@ -24,12 +25,18 @@ def _mismatches(expected: dict[str, torch.Tensor], actual: dict[str, torch.Tenso
     return problems
 
 
+@pytest.mark.parametrize("lean", [False, True], ids=["as_stored", "lean"])
 @pytest.mark.parametrize("name", list(GOLDEN_CASES))
-def test_loss_outputs_and_gradients_match_the_golden_file(name):
+def test_loss_outputs_and_gradients_match_the_golden_file(name, lean):
+    """``lean``: the same batch without the entries a lean replay leaves out."""
     case = GOLDEN["cases"][name]
-    _, _, loss, _ = build_case(name)
+    _, _, loss, actor = build_case(name)
     loss.load_state_dict(case["state_dict"])
     batch = TensorDict(case["batch"], batch_size=case["batch_size"])
+    if lean:
+        unread = unread_policy_entries(actor, loss)
+        assert unread and any(key in batch.keys(True) for key in unread)
+        batch = batch.exclude(*unread)
     outputs, gradients = loss_and_gradients(loss, batch)
     problems = _mismatches(case["outputs"], outputs) + _mismatches(case["gradients"], gradients)
     assert not problems, f"{name} (golden file of commit {GOLDEN['commit'][:10]}): " + "; ".join(problems)

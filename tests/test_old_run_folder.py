@@ -19,7 +19,7 @@ from torchrl_mtc.training import load_policy, network_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 OLD_RUN = ROOT / "tests" / "fixtures" / "run_folder_b472fd5"
-# what the collection actor writes into the replay
+# what the collection actor wrote into the replay before the replay kept only what the loss reads
 ACTOR_ONLY_ENTRIES = {"z", "z_loc", "z_scale", "loc", "scale", "action_log_prob"}
 
 
@@ -59,5 +59,5 @@ def test_an_old_run_folder_resumes_and_trains_on(tmp_path):
     assert int(rows[-1]["frames"]) == 400 and float(rows[-1]["updates"]) > float(rows[0]["updates"])
     entries, length = _dumped_entries(run_dir, 400)
     assert length == 400
-    assert entries == old_entries
+    assert entries == old_entries - ACTOR_ONLY_ENTRIES  # the old entries are dropped on loading
     load_policy(run_dir / "policy.pt")

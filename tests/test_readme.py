@@ -15,9 +15,13 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 def test_readme_loss_example_runs(capsys):
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
     example = next(block for block in blocks if "MTCLoss(" in block)
-    exec(compile(example, str(README), "exec"), {"__name__": "readme"})
+    namespace = {"__name__": "readme"}
+    exec(compile(example, str(README), "exec"), namespace)
     printed = capsys.readouterr().out
     assert re.search(r"bound -?\d+\.\d+ +alpha \d\.\d+e[-+]\d+ +Q -?\d+\.\d+", printed), printed
+    stored = set(namespace["replay"][:].keys(True, True))  # only what the loss reads, and the ids
+    assert {"observation", "action", ("next", "reward"), ("collector", "traj_ids")} <= stored
+    assert not stored & {"z", "z_loc", "z_scale", "loc", "scale", "action_log_prob"}
 
 
 def test_readme_perturbation_example_runs():

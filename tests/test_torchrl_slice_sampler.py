@@ -255,3 +255,6 @@ def test_the_replay_doc_slice_sampler_example_runs():
     exec(compile(example, "docs/replay.md", "exec"), namespace)
     out, slices = namespace["out"], namespace["slices"]
     assert slices.shape == (32, 8) and torch.isfinite(out["loss_qvalue"])
+    stored = set(namespace["batch_time"][:].keys(True, True))
+    assert {"observation", "action", ("next", "observation"), ("collector", "traj_ids")} <= stored
+    assert not stored & {"z", "z_loc", "z_scale", "loc", "scale", "action_log_prob"}

@@ -1,6 +1,6 @@
 """torchrl-mtc: Maximum Total Correlation reinforcement learning (You et al., ICML 2025) for TorchRL."""
 
-from torchrl_mtc.data import as_slices, make_slice_replay_buffer
+from torchrl_mtc.data import as_slices, make_slice_replay_buffer, unread_policy_entries
 from torchrl_mtc.modules import (
     ActionPredictor,
     GaussianEncoder,
@@ -23,4 +23,5 @@ __all__ = [
     "make_loss",
     "make_mtc_networks",
     "make_slice_replay_buffer",
+    "unread_policy_entries",
 ]

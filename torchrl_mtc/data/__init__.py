@@ -12,6 +12,7 @@ from torchrl_mtc.data.replay import (
     make_slice_replay_buffer,
 )
 from torchrl_mtc.data.safe_dump import DumpFormatError
+from torchrl_mtc.data.unread_entries import unread_policy_entries
 
 __all__ = [
     "TRAJECTORY_KEY",
@@ -27,4 +28,5 @@ __all__ = [
     "make_pixel_slice_replay_buffer",
     "make_slice_replay_buffer",
     "shift_images",
+    "unread_policy_entries",
 ]

@@ -23,6 +23,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.storages import Storage
+from torchrl.envs import ExcludeTransform
 
 from torchrl_mtc.data.history_sampler import MASK_KEY, TRAJECTORY_KEY, HistorySliceSampler
 from torchrl_mtc.data.safe_dump import DumpFormatError, load_state, save_state
@@ -42,7 +43,10 @@ class HistoryReplayBuffer(TensorDictReplayBuffer):
     tensordicts with ``allow_pickle=True``: a run folder from someone else could run code.
 
     Batches already prefetched are not part of a dump: after :meth:`loads` the queue starts
-    empty and the next batches are drawn from the loaded state.
+    empty and the next batches are drawn from the loaded state. Entries the buffer leaves out
+    when writing (an ``ExcludeTransform(..., inverse=True)`` among its transforms, see
+    :func:`~torchrl_mtc.data.unread_policy_entries`) are left out of a dump it loads too, so an
+    older dump that holds them resumes as lean as a new one.
 
     Takes the arguments of :class:`~torchrl.data.TensorDictReplayBuffer`; the storage must be a
     tensordict storage (:class:`~torchrl.data.LazyTensorStorage`,
@@ -73,6 +77,8 @@ class HistoryReplayBuffer(TensorDictReplayBuffer):
         state = load_state(path)
         self._check_fits(state, path)
         transitions = _stored_transitions(state["storage"], path)
+        if transitions is not None:
+            transitions = transitions.exclude(*self._excluded_on_write())
         self.synchronize()
         with self._futures_lock:
             self._clear_prefetch_queue_locked()
@@ -87,6 +93,14 @@ class HistoryReplayBuffer(TensorDictReplayBuffer):
                     generator = torch.Generator()
                     generator.set_state(state["rng"])
                     self.set_rng(generator)
+
+    def _excluded_on_write(self) -> list[NestedKey]:
+        return [
+            key
+            for transform in self.transform
+            if isinstance(transform, ExcludeTransform) and transform.inverse
+            for key in transform.excluded_keys
+        ]
 
     def _description(self) -> dict[str, Any]:
         return {
