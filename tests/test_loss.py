@@ -725,7 +725,7 @@ def test_value_estimator_is_a_td0_estimator_with_the_loss_discount():
     torch.manual_seed(0)
     before = loss(batch.clone())["q_target"]
     loss.make_value_estimator(ValueEstimators.TD0, gamma=0.9)
-    assert loss.gamma == 0.9 and loss.value_estimator.gamma.item() == pytest.approx(0.9)
+    assert loss.gamma == pytest.approx(0.9) and loss.value_estimator.gamma.item() == pytest.approx(0.9)
     torch.manual_seed(0)
     assert not torch.allclose(loss(batch.clone())["q_target"], before)
     loss.gamma = 0.5

@@ -253,7 +253,7 @@ def test_soft_update_moves_the_target_critic():
 def test_value_estimator_is_td0_with_a_settable_discount():
     loss = _loss().make_value_estimator(gamma=0.5)
     assert loss.value_estimator.gamma.item() == 0.5
-    with pytest.raises(NotImplementedError, match="TD1"):
+    with pytest.raises(ValueError, match="TD1"):
         loss.make_value_estimator(ValueEstimators.TD1)
 
 

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import abc
+from typing import Any
 
-from tensordict.utils import NestedKey
-from torch import nn
+from tensordict import TensorDict, TensorDictParams
+from tensordict.utils import NestedKey, unravel_key
+from torch import Tensor, nn
 from torchrl.data import Composite, TensorSpec
 from torchrl.objectives import LossModule
-from torchrl.objectives.utils import _vmap_func
+from torchrl.objectives.utils import ValueEstimators, _vmap_func
+from torchrl.objectives.value import TD0Estimator, ValueEstimatorBase
 
 
 class AbstractLossMeta(type(LossModule), abc.ABCMeta):
@@ -66,3 +69,179 @@ class TwinCriticMixin:
                     "its Q-value output 'state_action_value'."
                 )
             self.set_keys(state_action_value=critic_keys[0])
+
+
+REDUCTIONS = ("mean", "sum", "none")
+
+
+def next_key(key: NestedKey) -> NestedKey:
+    """``key`` under ``"next"`` as one flat key: ``("next", "agent", "reward")``, not nested."""
+    return unravel_key(("next", key))
+
+
+def check_discount(gamma: float) -> float:
+    if not 0.0 <= gamma <= 1.0:
+        raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}.")
+    return gamma
+
+
+class OneStepTargetMixin:
+    r"""The keys and the one-step soft Bellman target of ``MTCLoss``, ``RPCLoss`` and the
+    sequence-prior losses, whose value estimator computes the target.
+
+    Each regularises a single transition (its reward or its next value), so each bootstraps one
+    step: :math:`y = r + \gamma (1 - d)\, V'`, with the loss's own :math:`r` and :math:`V'`, by
+    TorchRL's :class:`~torchrl.objectives.value.TD0Estimator` without value network (the loss
+    passes :math:`V'`, as ``SACLoss`` does). :meth:`make_value_estimator` takes it as
+    ``ValueEstimators.TD0``, the class or an instance, and refuses any other estimator;
+    ``loss.value_estimator = estimator`` does the same (``nn.Module`` would otherwise register
+    the estimator as a submodule that the property hides). :attr:`gamma` is the estimator's
+    discount, which ``state_dict`` carries.
+
+    The rest of what a TorchRL user composes: :attr:`out_keys` lists what ``forward`` writes
+    and takes a subset (``loss.select_out_keys(...)``); ``reduction=None`` reads as ``"mean"``;
+    :meth:`reset_parameters_recursive` resets every network of the loss.
+
+    A class using it names its observation inputs in ``_observation_keys``, whether its target
+    reads the done flag (``_reads_done``) and the entries of its output (``_output_keys``).
+    """
+
+    _reads_done = True
+    _in_keys: list[NestedKey] | None = None
+
+    @property
+    @abc.abstractmethod
+    def _observation_keys(self) -> list[NestedKey]:
+        """The observation entries the loss reads, at ``t`` and under ``"next"``."""
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        if self._in_keys is None:
+            observations = [unravel_key(key) for key in dict.fromkeys(self._observation_keys)]
+            flags = [self.tensor_keys.done] if self._reads_done else []
+            self._in_keys = [
+                *observations,
+                unravel_key(self.tensor_keys.action),
+                *[next_key(key) for key in observations],
+                next_key(self.tensor_keys.reward),
+                *[next_key(key) for key in [*flags, self.tensor_keys.terminated]],
+            ]
+        return self._in_keys
+
+    @in_keys.setter
+    def in_keys(self, values: list[NestedKey]) -> None:
+        self._in_keys = values
+
+    @property
+    @abc.abstractmethod
+    def _output_keys(self) -> list[str]:
+        """Every entry ``forward`` writes."""
+
+    @property
+    def out_keys(self) -> list[str]:
+        """The entries of the output: every one ``forward`` writes, or those selected."""
+        selected = self.__dict__.get("_selected_out_keys")
+        return self._output_keys if selected is None else list(selected)
+
+    @out_keys.setter
+    def out_keys(self, values: list[str]) -> None:
+        unknown = [key for key in values if key not in self._output_keys]
+        if unknown:
+            raise ValueError(
+                f"{type(self).__name__} writes {self._output_keys}; it cannot write {unknown}."
+            )
+        self._selected_out_keys = None if list(values) == self._output_keys else list(values)
+
+    @property
+    def reduction(self) -> str:
+        """``"mean"``, ``"sum"`` or ``"none"`` (set ``None`` for ``"mean"``, as in ``SACLoss``)."""
+        return self._reduction
+
+    @reduction.setter
+    def reduction(self, value: str | None) -> None:
+        value = "mean" if value is None else value
+        if value not in REDUCTIONS:
+            raise ValueError(f"reduction must be one of {REDUCTIONS}, got {value!r}.")
+        self._reduction = value
+
+    def reset_parameters_recursive(self) -> None:
+        """Resets the parameters of every network: the functional critic and its target, as
+        ``LossModule`` does, and the networks held as submodules (encoder, policy, predictors,
+        prior)."""
+        super().reset_parameters_recursive()
+        for network in self.children():
+            if not isinstance(network, (TensorDictParams, ValueEstimatorBase)):
+                for layer in network.modules():
+                    if callable(getattr(layer, "reset_parameters", None)):
+                        layer.reset_parameters()
+
+    def _forward_value_estimator_keys(self, **kwargs: Any) -> None:
+        if self._value_estimator is not None:
+            self._value_estimator.set_keys(
+                reward=self.tensor_keys.reward,
+                done=self.tensor_keys.done,
+                terminated=self.tensor_keys.terminated,
+            )
+        self._in_keys = None
+
+    def make_value_estimator(
+        self,
+        value_type: ValueEstimators | type[ValueEstimatorBase] | ValueEstimatorBase | None = None,
+        **hyperparams: Any,
+    ):
+        """Sets the TD(0) estimator of the target: ``ValueEstimators.TD0`` (or ``None``), the
+        :class:`~torchrl.objectives.value.TD0Estimator` class or an instance of it.
+
+        Keyword Args:
+            gamma (float): the discount, in [0, 1]. Defaults to the current one (0.99 for a
+                loss without an estimator yet).
+            **hyperparams: the other arguments of ``TD0Estimator`` (``device`` defaults to the
+                loss's).
+
+        Raises:
+            ValueError: for another estimator (the target of each transition is regularised on
+                its own: a multi-step return would mix them) or a discount outside [0, 1].
+        """
+        estimator = value_type if isinstance(value_type, ValueEstimatorBase) else None
+        if estimator is not None and hyperparams:
+            raise TypeError(f"an estimator instance takes no arguments; got {sorted(hyperparams)}.")
+        if estimator is None:
+            estimator_class = TD0Estimator if value_type in (None, ValueEstimators.TD0) else value_type
+            if isinstance(estimator_class, type) and issubclass(estimator_class, TD0Estimator):
+                hyperparams.setdefault("gamma", self.gamma if self._value_estimator is not None else 0.99)
+                hyperparams.setdefault("device", self._default_device)
+                estimator = estimator_class(value_network=None, **hyperparams)
+        if not isinstance(estimator, TD0Estimator):
+            raise ValueError(
+                f"{type(self).__name__} bootstraps one step: it takes a TD0Estimator "
+                f"(ValueEstimators.TD0, the class or an instance), got {value_type!r}."
+            )
+        check_discount(float(estimator.gamma))
+        self._value_estimator = estimator
+        self.value_type = ValueEstimators.TD0
+        self._forward_value_estimator_keys()
+        return self
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name == "value_estimator" and isinstance(value, ValueEstimatorBase):
+            self.make_value_estimator(value)
+        else:
+            super().__setattr__(name, value)
+
+    @property
+    def gamma(self) -> float:
+        """The discount of the target: the value estimator's."""
+        return float(self.value_estimator.gamma)
+
+    @gamma.setter
+    def gamma(self, value: float) -> None:
+        self.make_value_estimator(gamma=value)
+
+    def _td0_target(self, reward: Tensor, terminated: Tensor, next_value: Tensor, done: Tensor | None = None) -> Tensor:
+        r""":math:`r + \gamma (1 - d) V'` by the value estimator, shaped like ``reward``."""
+        keys = self.value_estimator.tensor_keys
+        shape = reward.shape
+        terminated = terminated.reshape(*shape, 1)
+        flags = {keys.terminated: terminated, keys.done: terminated if done is None else done.reshape(*shape, 1)}
+        inputs = TensorDict({"next": {keys.reward: reward.unsqueeze(-1), **flags}}, shape)
+        return self.value_estimator.value_estimate(inputs, next_value=next_value.unsqueeze(-1)).reshape(shape)

@@ -11,7 +11,7 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModule, dispatch
-from tensordict.utils import NestedKey, unravel_key
+from tensordict.utils import NestedKey
 from torch import Tensor, nn
 from torch.distributions import Distribution
 from torchrl.data import TensorSpec
@@ -20,16 +20,19 @@ from torchrl.modules import ProbabilisticActor
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.sac import compute_rsample_log_prob
 from torchrl.objectives.utils import ValueEstimators, _reduce, distance_loss
-from torchrl.objectives.value import TD0Estimator
 
 from torchrl_mtc.data.replay import check_slice_rows
 from torchrl_mtc.modules.encoder import GaussianEncoder
 from torchrl_mtc.modules.history import window_latents
 from torchrl_mtc.modules.predictors import ActionPredictor, LatentDynamicsPredictor
-from torchrl_mtc.objectives._common import TwinCriticMixin, resolve_target_entropy
+from torchrl_mtc.objectives._common import (
+    OneStepTargetMixin,
+    TwinCriticMixin,
+    next_key,
+    resolve_target_entropy,
+)
 
 _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
-_REDUCTIONS = ("mean", "sum", "none")
 _LOSS_FUNCTIONS = ("l1", "l2", "smooth_l1")
 _PRECISIONS = ("fp32", "bf16")
 
@@ -95,7 +98,7 @@ class _Bound:
     log_q_chi: Tensor
 
 
-class MTCLoss(TwinCriticMixin, LossModule):
+class MTCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
     r"""The MTC-SAC loss: SAC on the total-correlation regularised reward, with its dual.
 
     For a batch of ``[B, T]`` history slices, ``T = H + K - 1`` with H = ``history_length`` and
@@ -190,9 +193,9 @@ class MTCLoss(TwinCriticMixin, LossModule):
         entropy_init (float): initial temperature :math:`\beta`. Default 0.1.
         target_entropy (float or "auto"): "auto" is -dim(A). Default "auto".
         action_spec (TensorSpec, optional): used for "auto" when the policy has no spec.
-        gamma (float): discount. Default 0.99.
+        gamma (float): the discount, kept by the value estimator (:attr:`gamma`, :meth:`make_value_estimator`). Default 0.99.
         loss_function (str): "l2" (SAC-AE's MSE), "l1" or "smooth_l1". Default "l2".
-        reduction (str): "mean", "sum" or "none". Default "mean".
+        reduction (str): "mean", "sum" or "none" (``None`` reads as "mean", as in TorchRL's losses). Default "mean".
         num_qvalue_nets (int): number of critics. Default 2.
         fused_predictor_pass (bool): see above. Default True.
         stored_action_bound (bool): the literal reading of ``eq:actor loss``: evaluate the first
@@ -287,7 +290,7 @@ class MTCLoss(TwinCriticMixin, LossModule):
         action_spec: TensorSpec | None = None,
         gamma: float = 0.99,
         loss_function: str = "l2",
-        reduction: str = "mean",
+        reduction: str | None = "mean",
         num_qvalue_nets: int = 2,
         fused_predictor_pass: bool = True,
         stored_action_bound: bool = False,
@@ -302,7 +305,6 @@ class MTCLoss(TwinCriticMixin, LossModule):
             fixed_alpha=fixed_alpha,
             entropy_init=entropy_init,
             loss_function=loss_function,
-            reduction=reduction,
             num_qvalue_nets=num_qvalue_nets,
             precision=precision,
         )
@@ -334,7 +336,6 @@ class MTCLoss(TwinCriticMixin, LossModule):
         self.precision = precision
         self.bound_weight = bound_weight
         self.target_bound = target_bound
-        self.gamma = gamma
         self.loss_function = loss_function
         self.reduction = reduction
         self.fused_predictor_pass = fused_predictor_pass
@@ -354,6 +355,7 @@ class MTCLoss(TwinCriticMixin, LossModule):
                 device=device,
             ),
         )
+        self.make_value_estimator(gamma=gamma)
 
 
     def _load_from_state_dict(
@@ -363,46 +365,24 @@ class MTCLoss(TwinCriticMixin, LossModule):
         legacy_key, key = prefix + "log_alpha", prefix + "log_tc_alpha"
         if legacy_key in state_dict and key not in state_dict:
             state_dict[key] = state_dict.pop(legacy_key)
-        # forward reads the discount from a float: keep it equal to the estimator's saved one.
-        gamma = state_dict.get(prefix + "_value_estimator.gamma")
-        if gamma is not None:
-            self._gamma = float(gamma)
+        # A state saved before the discount lived in the estimator trained with the one the
+        # loss was built with: keep it.
+        state_dict.setdefault(prefix + "_value_estimator.gamma", self.value_estimator.gamma.clone())
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     # ------------------------------------------------------------------ keys
-    def _forward_value_estimator_keys(self, **kwargs: Any) -> None:
-        if self._value_estimator is not None:
-            self._value_estimator.set_keys(
-                value=self.tensor_keys.state_action_value,
-                reward=self.tensor_keys.reward,
-                done=self.tensor_keys.done,
-                terminated=self.tensor_keys.terminated,
-            )
-        self._in_keys = None
+    _reads_done = False
 
     @property
-    def _observation_keys(self) -> list[NestedKey]:
+    def _critic_observation_keys(self) -> list[NestedKey]:
         return [key for key in self.qvalue_network.in_keys if key != self.tensor_keys.action]
 
     @property
-    def in_keys(self) -> list[NestedKey]:
-        if getattr(self, "_in_keys", None) is None:
-            observation_keys = list(dict.fromkeys([*self.encoder.in_keys, *self._observation_keys]))
-            self._in_keys = [
-                *[unravel_key(key) for key in observation_keys],
-                unravel_key(self.tensor_keys.action),
-                *[_next(key) for key in observation_keys],
-                _next(self.tensor_keys.reward),
-                _next(self.tensor_keys.terminated),
-            ]
-        return self._in_keys
-
-    @in_keys.setter
-    def in_keys(self, values: list[NestedKey]) -> None:
-        self._in_keys = values
+    def _observation_keys(self) -> list[NestedKey]:
+        return [*self.encoder.in_keys, *self._critic_observation_keys]
 
     @property
-    def out_keys(self) -> list[str]:
+    def _output_keys(self) -> list[str]:
         keys = [
             *self.loss_keys,
             "bound",
@@ -416,66 +396,6 @@ class MTCLoss(TwinCriticMixin, LossModule):
             "predictor_nll",
         ]
         return keys if self.reduction == "none" else [*keys, "q_target_std"]
-
-    @out_keys.setter
-    def out_keys(self, values: list[str]) -> None:
-        raise AttributeError("MTCLoss.out_keys are fixed by the loss; read them, do not set them.")
-
-    # ------------------------------------------------------- value estimator
-    @property
-    def gamma(self) -> float:
-        """The discount of the TD(0) target; setting it updates ``value_estimator`` too."""
-        return self._gamma
-
-    @gamma.setter
-    def gamma(self, value: float) -> None:
-        if not 0.0 <= value <= 1.0:
-            raise ValueError(f"gamma must lie in [0, 1], got {value!r}.")
-        self._gamma = float(value)
-        if self._value_estimator is not None:
-            self._value_estimator.gamma.fill_(self._gamma)
-
-    def make_value_estimator(
-        self, value_type: ValueEstimators | None = None, **hyperparams: Any
-    ) -> MTCLoss:
-        r"""Builds the loss's TD(0) value estimator; ``gamma`` changes the discount.
-
-        MTC bootstraps one step, :math:`y = r_t + \alpha\,\mathrm{sg}(C) + \gamma (1 - d_t)
-        V(s_{t+1})`, because the bound is a per-transition reward term. ``forward`` computes
-        this target itself (it adds the bound to the reward); the estimator is a
-        :class:`~torchrl.objectives.value.TD0Estimator` without value network, as in TorchRL's
-        ``SACLoss`` and ``TD3Loss``, that carries the same discount and the loss's reward, done,
-        terminated and value keys.
-
-        Args:
-            value_type: ``ValueEstimators.TD0`` or ``None`` (the default, TD0).
-
-        Keyword Args:
-            gamma (float): the discount. Defaults to the current ``loss.gamma``.
-            device (torch.device): where the estimator's buffers live. Defaults to the device of
-                the loss's parameters.
-        """
-        if value_type not in (None, ValueEstimators.TD0):
-            raise ValueError(
-                f"MTCLoss supports only ValueEstimators.TD0, got {value_type}: the "
-                "total-correlation bound is a reward term of each trained transition."
-            )
-        unknown = set(hyperparams) - {"gamma", "device"}
-        if unknown:
-            raise TypeError(
-                f"unknown value-estimator arguments {sorted(unknown)}; MTCLoss accepts 'gamma' "
-                "and 'device'."
-            )
-        if "gamma" in hyperparams:
-            self.gamma = hyperparams["gamma"]
-        self.value_type = ValueEstimators.TD0
-        self._value_estimator = TD0Estimator(
-            gamma=self.gamma,
-            value_network=None,
-            device=hyperparams.get("device", self._default_device),
-        )
-        self._forward_value_estimator_keys()
-        return self
 
     # ------------------------------------------------------------ parameters
     @property
@@ -549,9 +469,7 @@ class MTCLoss(TwinCriticMixin, LossModule):
         samples = self._encode(tensordict, transition, steps)
         bound = self._bound(tensordict, transition, samples, steps, alpha)
         critic_params = self._critic_params(self.qvalue_network_params)
-        loss_qvalue, critic = self._critic_loss(
-            transition, samples, bound, not_terminated, alpha, beta, critic_params
-        )
+        loss_qvalue, critic = self._critic_loss(transition, samples, bound, alpha, beta, critic_params)
         losses = {
             "loss_qvalue": loss_qvalue,
             "loss_actor": self._actor_loss(
@@ -664,7 +582,7 @@ class MTCLoss(TwinCriticMixin, LossModule):
 
     def _not_terminated(self, transition: TensorDictBase) -> Tensor:
         """:math:`1 - d_t` as a float ``[B, K]``: bootstrapping stops on termination only."""
-        terminated = transition.get(_next(self.tensor_keys.terminated))
+        terminated = transition.get(next_key(self.tensor_keys.terminated))
         return 1.0 - terminated.reshape(transition.batch_size).float()
 
     def _encode(
@@ -683,7 +601,7 @@ class MTCLoss(TwinCriticMixin, LossModule):
         length = tensordict.batch_size[1]
         observation_key = self.encoder.in_keys[0]
         observations = torch.cat(
-            [tensordict.get(observation_key), transition.get(_next(observation_key))], dim=1
+            [tensordict.get(observation_key), transition.get(next_key(observation_key))], dim=1
         )
         with self._autocast():
             z_loc, z_scale = self.encoder.distribution_params(observations)
@@ -880,7 +798,6 @@ class MTCLoss(TwinCriticMixin, LossModule):
         transition: TensorDictBase,
         samples: _Samples,
         bound: _Bound,
-        not_terminated: Tensor,
         alpha: Tensor,
         beta: Tensor,
         critic_params: TensorDictBase,
@@ -893,17 +810,18 @@ class MTCLoss(TwinCriticMixin, LossModule):
 
         Returns the loss and ``{"q_value": Q_i(s_t, a_t), "q_target": y}``.
         """
-        reward = transition.get(_next(self.tensor_keys.reward)).reshape(transition.batch_size)
+        reward = transition.get(next_key(self.tensor_keys.reward)).reshape(transition.batch_size)
+        terminated = transition.get(next_key(self.tensor_keys.terminated))
         with torch.no_grad():
             next_q_target = self._q_values(
-                transition.get("next").select(*self._observation_keys),
+                transition.get("next").select(*self._critic_observation_keys),
                 samples.next_action.detach(),
                 self._critic_params(self.target_qvalue_network_params),
             )
             next_value = (next_q_target - beta * samples.next_log_prob.detach()).min(0).values
-            q_target = reward + alpha * bound.value + self.gamma * not_terminated * next_value
+            q_target = self._td0_target(reward + alpha * bound.value, terminated, next_value)
         q_value = self._q_values(
-            transition.select(*self._observation_keys),
+            transition.select(*self._critic_observation_keys),
             transition.get(self.tensor_keys.action),
             critic_params,
         )
@@ -929,7 +847,7 @@ class MTCLoss(TwinCriticMixin, LossModule):
         :math:`C_a` reads.
         """
         next_q = self._q_values(
-            transition.get("next").select(*self._observation_keys),
+            transition.get("next").select(*self._critic_observation_keys),
             samples.next_action,
             frozen_critic_params,
         )
@@ -956,11 +874,6 @@ class MTCLoss(TwinCriticMixin, LossModule):
         with :math:`\bar{\mathcal H}` the target entropy.
         """
         return -self.log_beta * (samples.fresh_log_prob.detach() + self.target_entropy)
-
-
-def _next(key: NestedKey) -> NestedKey:
-    """``key`` under ``"next"`` as one flat key: ``("next", "agent", "reward")``, not nested."""
-    return unravel_key(("next", key))
 
 
 def _stored_action_log_prob(
@@ -997,7 +910,6 @@ def _check_arguments(
     fixed_alpha: bool,
     entropy_init: float,
     loss_function: str,
-    reduction: str,
     num_qvalue_nets: int,
     precision: str,
 ) -> None:
@@ -1029,8 +941,6 @@ def _check_arguments(
         )
     if loss_function not in _LOSS_FUNCTIONS:
         raise ValueError(f"loss_function must be one of {_LOSS_FUNCTIONS}, got {loss_function!r}.")
-    if reduction not in _REDUCTIONS:
-        raise ValueError(f"reduction must be one of {_REDUCTIONS}, got {reduction!r}.")
     if num_qvalue_nets < 1:
         raise ValueError(f"num_qvalue_nets must be >= 1, got {num_qvalue_nets!r}.")
     if precision not in _PRECISIONS:

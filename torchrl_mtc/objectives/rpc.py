@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModule, dispatch
-from tensordict.utils import NestedKey, unravel_key
+from tensordict.utils import NestedKey
 from torch import Tensor, nn
 from torchrl.data import TensorSpec
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -25,16 +24,19 @@ from torchrl.objectives.sac import compute_rsample_log_prob
 from torchrl.objectives.utils import (
     ValueEstimators,
     _reduce,
-    dispatch_value_estimator,
     distance_loss,
 )
 
 from torchrl_mtc.modules.rpc import RPCEncoder, RPCPredictor, normal_kl
-from torchrl_mtc.objectives._common import TwinCriticMixin, resolve_target_entropy
+from torchrl_mtc.objectives._common import (
+    OneStepTargetMixin,
+    TwinCriticMixin,
+    next_key,
+    resolve_target_entropy,
+)
 
 __all__ = ["RPCLoss"]
 
-_REDUCTIONS = ("mean", "sum", "none")
 _LOSS_FUNCTIONS = ("l1", "l2", "smooth_l1")
 
 
@@ -62,7 +64,7 @@ class _Samples:
     actor_log_prob: Tensor
 
 
-class RPCLoss(TwinCriticMixin, LossModule):
+class RPCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
     r"""The RPC loss: SAC on a latent-predictability regularised reward, with a KL budget.
 
     For a batch of transitions :math:`(s_t, a_t, r_t, s_{t+1})` (``[B]``, or ``[B, 1]`` slices),
@@ -120,7 +122,7 @@ class RPCLoss(TwinCriticMixin, LossModule):
         loss_function (str): :math:`\ell`, "l2" (squared error), "l1" or "smooth_l1".
             Default "l2".
         num_qvalue_nets (int): number of critics. Default 2.
-        reduction (str): "mean", "sum" or "none". Default "mean".
+        reduction (str): "mean", "sum" or "none" (``None`` reads as "mean", as in TorchRL's losses). Default "mean".
 
     The discount is the TD(0) estimator's: ``loss.make_value_estimator(gamma=0.99)``.
 
@@ -206,7 +208,7 @@ class RPCLoss(TwinCriticMixin, LossModule):
         reward_scale: float = 0.1,
         loss_function: str = "l2",
         num_qvalue_nets: int = 2,
-        reduction: str = "mean",
+        reduction: str | None = "mean",
     ) -> None:
         _check_arguments(
             kl_constraint=kl_constraint,
@@ -217,10 +219,8 @@ class RPCLoss(TwinCriticMixin, LossModule):
             reward_scale=reward_scale,
             loss_function=loss_function,
             num_qvalue_nets=num_qvalue_nets,
-            reduction=reduction,
         )
         super().__init__()
-        self._in_keys: list[NestedKey] | None = None
         self.encoder = encoder
         self.predictor = predictor
         self.policy = policy
@@ -250,75 +250,18 @@ class RPCLoss(TwinCriticMixin, LossModule):
 
 
     # ------------------------------------------------------------------------------ keys
-    def _forward_value_estimator_keys(self, **kwargs: Any) -> None:
-        if self._value_estimator is not None:
-            self._value_estimator.set_keys(
-                value=self.tensor_keys.value,
-                reward=self.tensor_keys.reward,
-                done=self.tensor_keys.done,
-                terminated=self.tensor_keys.terminated,
-            )
-        self._in_keys = None
-
     @property
-    def _observation_keys(self) -> list[NestedKey]:
+    def _critic_observation_keys(self) -> list[NestedKey]:
         """The critic's inputs other than the action."""
         return [key for key in self.qvalue_network.in_keys if key != self.tensor_keys.action]
 
     @property
-    def in_keys(self) -> list[NestedKey]:
-        if self._in_keys is None:
-            observations = [
-                unravel_key(key)
-                for key in dict.fromkeys([*self.encoder.in_keys, *self._observation_keys])
-            ]
-            self._in_keys = [
-                *observations,
-                unravel_key(self.tensor_keys.action),
-                *[_next(key) for key in observations],
-                _next(self.tensor_keys.reward),
-                _next(self.tensor_keys.done),
-                _next(self.tensor_keys.terminated),
-            ]
-        return self._in_keys
-
-    @in_keys.setter
-    def in_keys(self, values: list[NestedKey]) -> None:
-        self._in_keys = values
+    def _observation_keys(self) -> list[NestedKey]:
+        return [*self.encoder.in_keys, *self._critic_observation_keys]
 
     @property
-    def out_keys(self) -> list[str]:
+    def _output_keys(self) -> list[str]:
         return [*self.loss_keys, "kl", "lambda", "alpha", "entropy"]
-
-    @out_keys.setter
-    def out_keys(self, values: list[str]) -> None:
-        raise AttributeError("RPCLoss.out_keys are fixed by the loss; read them, do not set them.")
-
-    def make_value_estimator(
-        self, value_type: ValueEstimators | None = None, **hyperparams: Any
-    ) -> RPCLoss:
-        """Builds the TD(0) estimator of the critic's target; ``gamma`` sets the discount.
-
-        RPC trains on single transitions, so TD(0) is the only estimator; any other is refused.
-        """
-        value_type, hp = self._prepare_value_estimator_kwargs(value_type, **hyperparams)
-        if value_type is None:
-            return self
-        dispatch_value_estimator(
-            self,
-            value_type,
-            supported=(ValueEstimators.TD0,),
-            tensor_keys={
-                "value": self.tensor_keys.value,
-                "reward": self.tensor_keys.reward,
-                "done": self.tensor_keys.done,
-                "terminated": self.tensor_keys.terminated,
-            },
-            value_network=None,
-            **hp,
-        )
-        self._in_keys = None
-        return self
 
     # ------------------------------------------------------------------------ parameters
     @property
@@ -404,7 +347,7 @@ class RPCLoss(TwinCriticMixin, LossModule):
         acts on each (the temperature's, the TD target's and the actor's action).
         """
         key = self.encoder.in_keys[0]
-        observations = torch.stack([batch.get(key), batch.get(_next(key))])
+        observations = torch.stack([batch.get(key), batch.get(next_key(key))])
         loc, scale = self.encoder.distribution_params(observations)
         loc3, scale3 = torch.cat([loc, loc[1:]]), torch.cat([scale, scale[1:]])
         z = loc3 + scale3 * torch.randn_like(loc3)
@@ -426,7 +369,7 @@ class RPCLoss(TwinCriticMixin, LossModule):
         self, observations: TensorDictBase, action: Tensor, params: TensorDictBase
     ) -> Tensor:
         """``[num_qvalue_nets, B]`` Q-values of ``action`` with each critic's ``params``."""
-        inputs = observations.select(*self._observation_keys).clone(False)
+        inputs = observations.select(*self._critic_observation_keys).clone(False)
         inputs.set(self.tensor_keys.action, action)
         values = self._vmap_qvalue(inputs, params).get(self.tensor_keys.state_action_value)
         return values.squeeze(-1)
@@ -447,21 +390,14 @@ class RPCLoss(TwinCriticMixin, LossModule):
                 next_batch, samples.target_action.detach(), self.target_qvalue_network_params
             )
             next_value = next_q.min(0).values - alpha * samples.target_log_prob.detach()
-            reward = batch.get(_next(self.tensor_keys.reward)).reshape(shape)
+            reward = batch.get(next_key(self.tensor_keys.reward)).reshape(shape)
             regularised = self.reward_scale * (reward - kl_lambda * kl)
-            target_input = TensorDict(
-                {
-                    "next": {
-                        self.tensor_keys.reward: regularised.unsqueeze(-1),
-                        self.tensor_keys.done: next_batch.get(self.tensor_keys.done),
-                        self.tensor_keys.terminated: next_batch.get(self.tensor_keys.terminated),
-                    }
-                },
-                shape,
+            target = self._td0_target(
+                regularised,
+                next_batch.get(self.tensor_keys.terminated),
+                next_value,
+                done=next_batch.get(self.tensor_keys.done),
             )
-            target = self.value_estimator.value_estimate(
-                target_input, next_value=next_value.unsqueeze(-1)
-            ).reshape(shape)
         q_value = self._q_values(
             batch, batch.get(self.tensor_keys.action), self.qvalue_network_params
         )
@@ -501,11 +437,6 @@ class RPCLoss(TwinCriticMixin, LossModule):
         return TensorDict(out, [])
 
 
-def _next(key: NestedKey) -> NestedKey:
-    """``key`` under ``"next"`` as one flat key: ``("next", "agent", "reward")``, not nested."""
-    return unravel_key(("next", key))
-
-
 def _check_arguments(
     *,
     kl_constraint: float,
@@ -516,7 +447,6 @@ def _check_arguments(
     reward_scale: float,
     loss_function: str,
     num_qvalue_nets: int,
-    reduction: str,
 ) -> None:
     if not (math.isfinite(kl_constraint) and kl_constraint >= 0):
         raise ValueError(f"kl_constraint (nats) must be finite and >= 0, got {kl_constraint!r}.")
@@ -540,5 +470,3 @@ def _check_arguments(
         or num_qvalue_nets < 1
     ):
         raise ValueError(f"num_qvalue_nets must be an integer >= 1, got {num_qvalue_nets!r}.")
-    if reduction not in _REDUCTIONS:
-        raise ValueError(f"reduction must be one of {_REDUCTIONS}, got {reduction!r}.")

@@ -21,7 +21,6 @@ from __future__ import annotations
 import abc
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import lz4.frame
 import numpy as np
@@ -39,7 +38,6 @@ from torchrl.objectives.sac import compute_rsample_log_prob
 from torchrl.objectives.utils import (
     ValueEstimators,
     _reduce,
-    dispatch_value_estimator,
     distance_loss,
 )
 
@@ -47,11 +45,12 @@ from torchrl_mtc.data.replay import check_slice_rows
 from torchrl_mtc.modules._layers import check_positive_int, clamped_log_std, mlp
 from torchrl_mtc.objectives._common import (
     AbstractLossMeta,
+    OneStepTargetMixin,
     TwinCriticMixin,
+    next_key,
     resolve_target_entropy,
 )
 
-_REDUCTIONS = ("mean", "sum", "none")
 _LOSS_FUNCTIONS = ("l1", "l2", "smooth_l1")
 
 
@@ -285,7 +284,7 @@ class PriorScores:
     diagnostics: dict[str, Tensor] = field(default_factory=dict)
 
 
-class SequencePriorSACLoss(TwinCriticMixin, LossModule, metaclass=AbstractLossMeta):
+class SequencePriorSACLoss(OneStepTargetMixin, TwinCriticMixin, LossModule, metaclass=AbstractLossMeta):
     r"""SAC on ``[B, H]`` history slices, with a sequence prior in place of the entropy term.
 
     Each row of the batch trains one transition, its last real step t (the last ``True`` of
@@ -396,7 +395,7 @@ class SequencePriorSACLoss(TwinCriticMixin, LossModule, metaclass=AbstractLossMe
         fixed_alpha: bool = False,
         target_entropy: float | str = "auto",
         action_spec: TensorSpec | None = None,
-        reduction: str = "mean",
+        reduction: str | None = "mean",
         generator: torch.Generator | None = None,
     ) -> None:
         check_positive_int("history_length", history_length)
@@ -412,8 +411,6 @@ class SequencePriorSACLoss(TwinCriticMixin, LossModule, metaclass=AbstractLossMe
             raise ValueError(
                 f"loss_function must be one of {_LOSS_FUNCTIONS}, got {loss_function!r}."
             )
-        if reduction not in _REDUCTIONS:
-            raise ValueError(f"reduction must be one of {_REDUCTIONS}, got {reduction!r}.")
         if alpha_init <= 0:
             raise ValueError(
                 f"alpha_init must be > 0 (alpha is kept as log alpha), got {alpha_init!r}."
@@ -445,30 +442,10 @@ class SequencePriorSACLoss(TwinCriticMixin, LossModule, metaclass=AbstractLossMe
 
 
     # ------------------------------------------------------------------ keys
-    def _forward_value_estimator_keys(self, **kwargs: Any) -> None:
-        if self._value_estimator is not None:
-            self._value_estimator.set_keys(
-                reward=self.tensor_keys.reward,
-                done=self.tensor_keys.done,
-                terminated=self.tensor_keys.terminated,
-            )
-
     @property
     def _observation_keys(self) -> list[NestedKey]:
         keys = [*self.actor_network.in_keys, *self.qvalue_network.in_keys]
         return [unravel_key(k) for k in dict.fromkeys(keys) if k != self.tensor_keys.action]
-
-    @property
-    def in_keys(self) -> list[NestedKey]:
-        """The entries ``forward`` reads (the mask is optional and not listed)."""
-        return [
-            *self._observation_keys,
-            unravel_key(self.tensor_keys.action),
-            *[_next(key) for key in self._observation_keys],
-            _next(self.tensor_keys.reward),
-            _next(self.tensor_keys.done),
-            _next(self.tensor_keys.terminated),
-        ]
 
     @property
     def loss_keys(self) -> tuple[str, ...]:
@@ -476,34 +453,8 @@ class SequencePriorSACLoss(TwinCriticMixin, LossModule, metaclass=AbstractLossMe
         return (*self.sac_loss_keys, *self.prior_loss_keys)
 
     @property
-    def out_keys(self) -> list[str]:
+    def _output_keys(self) -> list[str]:
         return [*self.loss_keys, "alpha", "entropy", "chunk_length", *self.prior_diagnostic_keys]
-
-    # ------------------------------------------------------- value estimator
-    def make_value_estimator(
-        self, value_type: ValueEstimators | None = None, **hyperparams: Any
-    ) -> SequencePriorSACLoss:
-        """Builds the TD(0) estimator whose discount ``gamma`` the target uses (default 0.99).
-
-        Only TD(0): the prior's score belongs to each trained transition and its history, not
-        to a trajectory of transitions.
-        """
-        value_type, hyperparams = self._prepare_value_estimator_kwargs(value_type, **hyperparams)
-        if value_type is None:
-            return self
-        dispatch_value_estimator(
-            self,
-            value_type,
-            supported=(ValueEstimators.TD0,),
-            tensor_keys={
-                "reward": self.tensor_keys.reward,
-                "done": self.tensor_keys.done,
-                "terminated": self.tensor_keys.terminated,
-            },
-            value_network=None,
-            **hyperparams,
-        )
-        return self
 
     # ------------------------------------------------------------ parameters
     @property
@@ -623,9 +574,12 @@ class SequencePriorSACLoss(TwinCriticMixin, LossModule, metaclass=AbstractLossMe
             )
             regulariser = samples.next_log_prob.detach() - prior.next_score.detach()
             next_value = next_q.min(0).values - alpha * regulariser
-            target = self.value_estimator.value_estimate(
-                transition, next_value=next_value.unsqueeze(-1)
-            ).squeeze(-1)
+            target = self._td0_target(
+                transition.get(next_key(self.tensor_keys.reward)).reshape(next_value.shape),
+                transition.get(next_key(self.tensor_keys.terminated)),
+                next_value,
+                done=transition.get(next_key(self.tensor_keys.done)),
+            )
         q_value = self._q_values(
             transition, transition.get(self.tensor_keys.action), self.qvalue_network_params
         )
@@ -706,8 +660,3 @@ def _action_chunks(actions: Tensor, steps: Tensor, chunk_length: int) -> tuple[T
     rows = torch.arange(actions.shape[0], device=steps.device).unsqueeze(-1)
     chunk = torch.where(real.unsqueeze(-1), actions[rows, index], 0.0)
     return chunk, lengths
-
-
-def _next(key: NestedKey) -> NestedKey:
-    """``key`` under ``"next"`` as one flat key."""
-    return unravel_key(("next", key))
