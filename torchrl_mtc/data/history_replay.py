@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-from tensordict.utils import NestedKey
+from tensordict.utils import NestedKey, unravel_key
 
 from torchrl_mtc.data.augmentation import RandomShiftTransform
 from torchrl_mtc.data.pixel_replay import make_pixel_slice_replay_buffer
@@ -30,26 +30,14 @@ def make_history_replay_buffer(
     pin_memory: bool = False,
     prefetch: int | None = None,
 ) -> HistoryReplayBuffer:
-    """``[num_slices, L]`` slices of stored transitions, as ``MTCLoss`` takes them.
+    """``[num_slices, L]`` slices of stored transitions, ``L = history_length +
+    trained_positions - 1`` (``MTCLoss.slice_length``), for states or pixels.
 
-    ``L = history_length + trained_positions - 1`` (``MTCLoss.slice_length``); the last step of
-    each slice is uniform over the stored transitions
-    (:class:`~torchrl_mtc.data.HistorySliceSampler`). With ``frame_stack`` (stacked RGB frames
-    under ``observation_key``) each rendered frame is stored once
-    (:class:`~torchrl_mtc.data.pixel_replay.FramePool`) and ``random_shift > 0`` shifts every
-    sampled slice by up to that many pixels
-    (:class:`~torchrl_mtc.data.augmentation.RandomShiftTransform`, observation and next
-    observation alike). Without it, transitions are stored as they come
-    (:func:`~torchrl_mtc.data.make_slice_replay_buffer`).
-
-    ``rb.batch_size`` is ``num_slices * L``, the steps a sample reads (TorchRL's count), not the
-    transitions an update trains: ``MTCLoss`` trains the last ``trained_positions`` real steps of
-    each slice, ``num_slices * trained_positions`` per batch, so for ``B`` trained transitions
-    per update take ``num_slices = B // trained_positions`` (the recipe's ``env.batch_size //
-    algo.trained_positions``).
-
-    ``dumps(folder)`` and ``loads(folder)`` save and restore the whole buffer without pickles
-    (:class:`~torchrl_mtc.data.HistoryReplayBuffer`).
+    States: :func:`~torchrl_mtc.data.make_slice_replay_buffer`. With ``frame_stack`` (stacked
+    RGB frames under ``observation_key``): :func:`~torchrl_mtc.data.make_pixel_slice_replay_buffer`,
+    each frame stored once, and ``random_shift > 0`` shifts observation and next observation of
+    every sampled slice by up to that many pixels. ``rb.batch_size`` is ``num_slices * L``; for
+    ``B`` trained transitions per update take ``num_slices = B // trained_positions``.
 
     Args:
         capacity: number of transitions stored.
@@ -92,10 +80,7 @@ def make_history_replay_buffer(
         )
     if random_shift < 0:
         raise ValueError(f"random_shift must be >= 0 pixels, got {random_shift!r}.")
-    next_key = (
-        "next",
-        *((observation_key,) if isinstance(observation_key, str) else observation_key),
-    )
+    observations = [observation_key, unravel_key(("next", observation_key))]
     return make_pixel_slice_replay_buffer(
         capacity,
         history_length,
@@ -104,9 +89,7 @@ def make_history_replay_buffer(
         frame_stack=frame_stack,
         pixels_key=observation_key,
         scratch_dir=scratch_dir,
-        augmentation=RandomShiftTransform(random_shift, [observation_key, next_key])
-        if random_shift
-        else None,
+        augmentation=RandomShiftTransform(random_shift, observations) if random_shift else None,
         device=device,
         pin_memory=pin_memory,
         prefetch=prefetch,

@@ -299,20 +299,12 @@ def make_pixel_slice_replay_buffer(
 ) -> HistoryReplayBuffer:
     """The history slices of :func:`~torchrl_mtc.data.make_slice_replay_buffer` for frame stacks.
 
-    Each frame is stored once. ``sample()`` returns ``[num_slices, L]`` slices (``L =
-    history_length + trained_positions - 1``, ``MTCLoss.slice_length``) with the keys and values
-    a buffer storing whole stacks returns (``pixels`` and ``("next", "pixels")`` uint8
-    ``[3 * frame_stack, 84, 84]``, ``("collector", "mask")``, ...), rebuilt by a
-    :class:`FramePool`, then ``augmentation`` (e.g. ``RandomShiftTransform(4)``), then moved to
-    ``device``. Extend it with flat ``[T]`` collector batches (multi-env batches
-    flattened env-major, ``data.reshape(-1)``). Its dumps hold the pool's frames.
-
-    A stored transition costs one frame plus ``frame_stack + 1`` int64 ids, and each episode
-    ``frame_stack`` more frames (its first observation), instead of ``2 * frame_stack`` frames.
-
-    ``rb.batch_size`` is ``num_slices * L``, the steps a sample reads; an ``MTCLoss`` update
-    trains the last ``trained_positions`` real steps of each slice, ``num_slices *
-    trained_positions`` transitions.
+    Each frame is stored once (:class:`FramePool`: a transition costs one frame and
+    ``frame_stack + 1`` ids, instead of ``2 * frame_stack`` frames). ``sample()`` returns
+    ``[num_slices, L]`` slices, ``L = history_length + trained_positions - 1``, as a buffer of
+    whole stacks would (``pixels``, ``("next", "pixels")`` uint8 ``[3 * frame_stack, 84, 84]``,
+    ``("collector", "mask")``, ...), then ``augmentation``, then moved to ``device``. Extend it
+    with flat collector batches (``data.reshape(-1)``); its dumps hold the pool's frames.
 
     Args:
         capacity: number of transitions stored.
@@ -320,27 +312,19 @@ def make_pixel_slice_replay_buffer(
         num_slices: slices per batch.
         trained_positions: K, the number of trained steps at the end of each slice.
         frame_stack: frames per observation.
-        frame_capacity: frames the pool holds. It must cover the frames of the stored
-            transitions: about ``capacity * (1 + frame_stack / episode_length)``, plus one
-            collector batch when several envs' trajectories interleave or the buffer
-            prefetches (a prefetch thread may read the oldest transitions while an extend
-            writes their replacements' frames). Defaults to
-            ``capacity + capacity // 8 + 2 * frame_stack`` (episodes down to ~25 steps); a
-            sample that would read an overwritten frame raises.
+        frame_capacity: frames the pool holds, at least those of the stored transitions, about
+            ``capacity * (1 + frame_stack / episode_length)``, plus one collector batch with
+            interleaved envs or prefetch. Defaults to ``capacity + capacity // 8 + 2 *
+            frame_stack`` (episodes down to ~25 steps); reading an overwritten frame raises.
         pixels_key: the stacked-frames entry.
         traj_key: the trajectory id written by TorchRL collectors.
-        scratch_dir: if given, transitions and frames are memory-mapped files there
-            (``transitions/`` and ``frames/``), for buffers larger than RAM.
+        scratch_dir: memory-mapped ``transitions/`` and ``frames/`` there, if given.
         augmentation: a transform applied to the rebuilt batches.
         device: where sampled batches go.
-        pin_memory: stage batches in page-locked memory for a non-blocking copy to a CUDA
-            ``device``.
+        pin_memory: stage batches in page-locked memory for a CUDA ``device``.
         prefetch: number of batches prepared in background threads.
 
     Examples:
-        >>> import os
-        >>> os.environ.setdefault("MUJOCO_GL", "egl")  # doctest: +ELLIPSIS
-        '...'
         >>> from torchrl.collectors import Collector
         >>> from torchrl_mtc.envs.pixels import make_dmc_pixel_env
         >>> collector = Collector(make_dmc_pixel_env("cartpole", "swingup"), None,
@@ -355,7 +339,6 @@ def make_pixel_slice_replay_buffer(
     check_positive_int("frame_stack", frame_stack)
     if frame_capacity is None:
         frame_capacity = capacity + capacity // 8 + 2 * frame_stack
-    mover = batch_mover(device, pin_memory)
     scratch = None if scratch_dir is None else Path(scratch_dir)
     rb = make_slice_replay_buffer(
         capacity,
@@ -374,8 +357,7 @@ def make_pixel_slice_replay_buffer(
             scratch_dir=None if scratch is None else scratch / "frames",
         )
     )
-    if augmentation is not None:
-        rb.append_transform(augmentation)
-    if mover is not None:
-        rb.append_transform(mover)
+    for transform in (augmentation, batch_mover(device, pin_memory)):
+        if transform is not None:
+            rb.append_transform(transform)
     return rb

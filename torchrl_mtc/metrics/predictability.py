@@ -108,6 +108,30 @@ def action_predictability(
         >>> sorted(nll)
         [3, 5]
     """
+    actions = _as_actions(actions)
+    num_holdout = _check_split(actions, horizons, holdout_fraction, hidden, epochs, batch_size)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        order = torch.randperm(actions.shape[0]).to(actions.device)
+        held_out, train = actions[order[:num_holdout]], actions[order[num_holdout:]]
+        result = {}
+        for horizon in horizons:
+            inputs, targets = _pairs(train, horizon)
+            model = _GaussianActionModel(actions.shape[-1], hidden, min_log_std, max_log_std).to(actions.device)
+            optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+            for _ in range(epochs):
+                for batch in torch.randperm(inputs.shape[0]).to(actions.device).split(batch_size):
+                    loss = _nll(model, inputs[batch], targets[batch])
+                    optimizer.zero_grad()
+                    loss.backward()
+                    optimizer.step()
+            with torch.no_grad():
+                result[int(horizon)] = _nll(model, *_pairs(held_out, horizon)).item()
+    return result
+
+
+def _as_actions(actions: ArrayLike | torch.Tensor) -> torch.Tensor:
+    """``actions`` as a float32 ``[N_traj, T, act_dim]`` tensor (detached, on its device)."""
     if isinstance(actions, torch.Tensor):
         actions = actions.detach().float()
     else:
@@ -116,9 +140,21 @@ def action_predictability(
         raise ValueError(
             f"actions has shape {tuple(actions.shape)}: expected [N_traj, T, act_dim]."
         )
-    num_trajectories, num_steps, action_dim = actions.shape
-    if num_steps == 0 or action_dim == 0:
+    if actions.shape[1] == 0 or actions.shape[2] == 0:
         raise ValueError(f"empty trajectory: actions has shape {tuple(actions.shape)}.")
+    return actions
+
+
+def _check_split(
+    actions: torch.Tensor,
+    horizons: Sequence[int],
+    holdout_fraction: float,
+    hidden: int,
+    epochs: int,
+    batch_size: int,
+) -> int:
+    """Checks the settings of :func:`action_predictability`; the number of held-out trajectories."""
+    num_trajectories, num_steps, _ = actions.shape
     if not horizons:
         raise ValueError("horizons is empty: expected at least one horizon.")
     for horizon in horizons:
@@ -140,25 +176,4 @@ def action_predictability(
         raise ValueError(
             f"hidden, epochs and batch_size must be positive, got {hidden}, {epochs}, {batch_size}."
         )
-
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        order = torch.randperm(num_trajectories)
-        held_out = actions[order[:num_holdout].to(actions.device)]
-        train = actions[order[num_holdout:].to(actions.device)]
-        result = {}
-        for horizon in horizons:
-            inputs, targets = _pairs(train, horizon)
-            model = _GaussianActionModel(action_dim, hidden, min_log_std, max_log_std).to(
-                actions.device
-            )
-            optimizer = torch.optim.Adam(model.parameters(), lr=lr)
-            for _ in range(epochs):
-                for batch in torch.randperm(inputs.shape[0]).to(actions.device).split(batch_size):
-                    loss = _nll(model, inputs[batch], targets[batch])
-                    optimizer.zero_grad()
-                    loss.backward()
-                    optimizer.step()
-            with torch.no_grad():
-                result[int(horizon)] = _nll(model, *_pairs(held_out, horizon)).item()
-    return result
+    return num_holdout

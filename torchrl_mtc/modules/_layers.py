@@ -6,20 +6,16 @@ from collections.abc import Sequence
 
 import torch
 from torch import nn
+from torchrl.modules import MLP
 
 LOG_STD_MIN = -10.0
 LOG_STD_MAX = 2.0
 
 
-def mlp(in_features: int, out_features: int, hidden: Sequence[int]) -> nn.Sequential:
-    """A ReLU multi-layer perceptron ``in -> hidden[0] -> ... -> out`` (no output activation)."""
-    layers: list[nn.Module] = []
-    width = in_features
-    for size in hidden:
-        layers += [nn.Linear(width, size), nn.ReLU()]
-        width = size
-    layers.append(nn.Linear(width, out_features))
-    return nn.Sequential(*layers)
+def mlp(in_features: int, out_features: int, hidden: Sequence[int]) -> MLP:
+    """TorchRL's ReLU :class:`~torchrl.modules.MLP` ``in -> hidden[0] -> ... -> out`` (no output
+    activation; its layers are named ``0``, ``1``, ... as in an ``nn.Sequential``)."""
+    return MLP(in_features=in_features, out_features=out_features, num_cells=list(hidden), activation_class=nn.ReLU)
 
 
 def bounded_log_std(raw: torch.Tensor, low: float = LOG_STD_MIN, high: float = LOG_STD_MAX) -> torch.Tensor:

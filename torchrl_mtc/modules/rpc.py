@@ -356,7 +356,7 @@ def make_rpc_networks(
         >>> sorted(vars(nets))
         ['actor', 'encoder', 'policy', 'predictor', 'qvalue']
         >>> nets.policy.module[0].module[0]  # the original's linear policy on z
-        Sequential(
+        MLP(
           (0): Linear(in_features=10, out_features=4, bias=True)
         )
     """
@@ -369,7 +369,7 @@ def make_rpc_networks(
     critic = make_critic(
         observation_dim, action_dim, critic_hidden, observation_key=observation_key
     )
-    for module in (predictor.net[:-1], critic):
+    for module in (*list(predictor.net)[:-1], critic):  # the last layer starts at zero
         _glorot_(module)
     return RPCNetworks(
         encoder=encoder,

@@ -19,7 +19,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.sac import compute_rsample_log_prob
-from torchrl.objectives.utils import ValueEstimators, _reduce, distance_loss
+from torchrl.objectives.utils import ValueEstimators, _reduce, distance_loss, hold_out_net
 
 from torchrl_mtc.data.replay import check_slice_rows
 from torchrl_mtc.modules.encoder import GaussianEncoder
@@ -307,17 +307,9 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
             loss_function=loss_function,
             num_qvalue_nets=num_qvalue_nets,
             precision=precision,
+            dynamics_predictor=dynamics_predictor,
+            action_predictor=action_predictor,
         )
-        if dynamics_predictor is None:
-            raise ValueError(
-                "MTCLoss needs a dynamics_predictor; for SAC without the regulariser use "
-                "torchrl.objectives.SACLoss (or make_loss('sac', ...))."
-            )
-        if bound_weight > 0 and action_predictor is None:
-            raise ValueError(
-                f"bound_weight={bound_weight} > 0 weights the action bound, which needs an "
-                "action_predictor; pass one or set bound_weight=0."
-            )
         super().__init__()
         self.encoder = encoder
         self.policy = policy
@@ -356,7 +348,6 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
             ),
         )
         self.make_value_estimator(gamma=gamma)
-
 
     def _load_from_state_dict(
         self, state_dict: dict[str, Any], prefix: str, *args: Any, **kwargs: Any
@@ -733,11 +724,11 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
             return log_q_eta, log_q_chi, log_q_eta.detach(), log_q_chi.detach()
         log_q_eta = self._dynamics_log_prob(z_history.detach(), z_next.detach(), actions, steps)
         log_q_chi = self._action_log_prob(z_history.detach(), bound_action.detach(), actions, steps)
-        with _frozen(self.dynamics_predictor):
+        with hold_out_net(self.dynamics_predictor):
             actor_q_eta = self._dynamics_log_prob(z_history, z_next, actions, steps)
         if self.action_predictor is None:
             return log_q_eta, log_q_chi, actor_q_eta, log_q_chi
-        with _frozen(self.action_predictor):
+        with hold_out_net(self.action_predictor):
             actor_q_chi = self._action_log_prob(z_history, bound_action, actions, steps)
         return log_q_eta, log_q_chi, actor_q_eta, actor_q_chi
 
@@ -895,11 +886,6 @@ def _float32(value: Tensor) -> Tensor:
     return value.float() if value.dtype == torch.bfloat16 else value
 
 
-def _frozen(module: nn.Module):
-    """Context in which ``module`` runs with detached parameters: gradients reach its inputs."""
-    return TensorDict.from_module(module).detach().to_module(module)
-
-
 def _check_arguments(
     *,
     history_length: int,
@@ -912,7 +898,19 @@ def _check_arguments(
     loss_function: str,
     num_qvalue_nets: int,
     precision: str,
+    dynamics_predictor: LatentDynamicsPredictor | None,
+    action_predictor: ActionPredictor | None,
 ) -> None:
+    if dynamics_predictor is None:
+        raise ValueError(
+            "MTCLoss needs a dynamics_predictor; for SAC without the regulariser use "
+            "torchrl.objectives.SACLoss (or make_loss('sac', ...))."
+        )
+    if bound_weight > 0 and action_predictor is None:
+        raise ValueError(
+            f"bound_weight={bound_weight} > 0 weights the action bound, which needs an "
+            "action_predictor; pass one or set bound_weight=0."
+        )
     for name, value in (
         ("history_length", history_length),
         ("trained_positions", trained_positions),

@@ -248,7 +248,6 @@ class RPCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
             entropy /= 2
         self.register_buffer("target_entropy", torch.tensor(entropy, device=device))
 
-
     # ------------------------------------------------------------------------------ keys
     @property
     def _critic_observation_keys(self) -> list[NestedKey]:

@@ -440,7 +440,6 @@ class SequencePriorSACLoss(OneStepTargetMixin, TwinCriticMixin, LossModule, meta
         )
         self.register_buffer("target_entropy", torch.tensor(entropy, device=device))
 
-
     # ------------------------------------------------------------------ keys
     @property
     def _observation_keys(self) -> list[NestedKey]:
