@@ -8,7 +8,6 @@ Everything here runs before any work and before the run folder is written; each 
 from __future__ import annotations
 
 import importlib.util
-import inspect
 import math
 import os
 import sys
@@ -21,7 +20,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_mtc.envs import env_suite
-from torchrl_mtc.envs.factory import perturbation_transforms
+from torchrl_mtc.envs.perturbation import PERTURBATION_SETTINGS, Perturbation
 from torchrl_mtc.objectives import (
     HISTORY_POLICY_PRESETS,
     LEARNED_ALPHA_PRESETS,
@@ -241,26 +240,26 @@ def _check_perturbation(cfg: DictConfig) -> None:
     """Each ``perturbation.<key>`` alone (so that an error names its key), then all of them together.
 
     An error only the combination raises (a duration of 0 for a perturbation that is on) names
-    the keys without which it goes away: those whose default value builds.
+    the keys without which it goes away.
     """
     perturbation = OmegaConf.to_container(cfg.perturbation, resolve=True)
-    defaults = {name: p.default for name, p in inspect.signature(perturbation_transforms).parameters.items()}
     for key, value in perturbation.items():
-        if key not in defaults:
-            raise ValueError(f"perturbation.{key}={value!r}: not a perturbation; known: {', '.join(defaults)}.")
+        if key not in PERTURBATION_SETTINGS:
+            known = ", ".join(PERTURBATION_SETTINGS)
+            raise ValueError(f"perturbation.{key}={value!r}: not a perturbation; known: {known}.")
         with naming(f"perturbation.{key}", value):
-            perturbation_transforms(**{key: value})
+            Perturbation(**{key: value})
     try:
-        perturbation_transforms(**perturbation)
+        Perturbation(**perturbation)
     except (TypeError, ValueError) as error:
-        involved = [key for key in perturbation if _builds({**perturbation, key: defaults[key]})]
+        involved = [key for key in perturbation if _builds({k: v for k, v in perturbation.items() if k != key})]
         named = ", ".join(f"perturbation.{key}={perturbation[key]!r}" for key in involved)
         raise ValueError(f"{named or f'perturbation={perturbation!r}'}: {error}") from error
 
 
 def _builds(perturbation: dict[str, Any]) -> bool:
     try:
-        perturbation_transforms(**perturbation)
+        Perturbation(**perturbation)
     except (TypeError, ValueError):
         return False
     return True

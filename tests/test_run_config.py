@@ -83,18 +83,14 @@ def test_bad_values_are_refused_by_name(override, message):
     assert message in str(error.value)
 
 
-def test_a_perturbation_error_of_keys_together_names_each_of_them(monkeypatch):
-    def transforms(obs_noise_std=0.0, action_noise_std=0.0, mass_scale=None, distractor_dim=0, *, dropped=0.0,
-                   dropped_duration=1):
-        if dropped and dropped_duration < 1:
-            raise ValueError(f"duration must be >= 1, got {dropped_duration}.")
-        return []
-
-    monkeypatch.setattr(run_config, "perturbation_transforms", transforms)
-    validate_config(_config("+perturbation.dropped_duration=0"))  # off: the duration is not used
+def test_a_perturbation_error_of_keys_together_names_each_of_them():
+    validate_config(_config("+perturbation.obs_dropped_duration=0"))  # off: the duration is not used
     with pytest.raises(ValueError) as error:
-        validate_config(_config("+perturbation.dropped=0.5", "+perturbation.dropped_duration=0"))
-    assert str(error.value) == "perturbation.dropped=0.5, perturbation.dropped_duration=0: duration must be >= 1, got 0."
+        validate_config(_config("+perturbation.obs_dropped=0.5", "+perturbation.obs_dropped_duration=0"))
+    assert str(error.value) == (
+        "perturbation.obs_dropped=0.5, perturbation.obs_dropped_duration=0: "
+        "duration must be an integer >= 1, got 0."
+    )
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has CUDA")

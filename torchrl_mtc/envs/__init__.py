@@ -32,6 +32,7 @@ from torchrl_mtc.envs.metaworld import (
     metaworld_task_names,
 )
 from torchrl_mtc.envs.observation_noise import ObservationNoise
+from torchrl_mtc.envs.perturbation import PERTURBATION_TABLE, Perturbation
 from torchrl_mtc.envs.physics_scaling import (
     ActuatorGearScaling,
     DampingScaling,
@@ -52,6 +53,7 @@ __all__ = [
     "ENV_SUITES",
     "METAWORLD_SWEEPS",
     "PAPER_SWEEPS",
+    "PERTURBATION_TABLE",
     "RWRL_SWEEPS",
     "SUCCESS_KEY",
     "ActionDelay",
@@ -67,6 +69,7 @@ __all__ = [
     "MetaWorldSuccessReader",
     "ObservationDelay",
     "ObservationNoise",
+    "Perturbation",
     "PerturbationSweep",
     "PhysicsScaling",
     "RepeatedActions",

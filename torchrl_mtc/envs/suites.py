@@ -138,8 +138,8 @@ def make_env(
         domain: dm_control domain, for the ``dmc`` families.
         episode_length: truncates episodes after this many steps (``StepCounter``); the task's
             own limit applies when larger or ``None``.
-        perturbation: keyword arguments of :func:`torchrl_mtc.envs.apply_perturbations`
-            (for domain randomisation or robustness tests).
+        perturbation: :class:`~torchrl_mtc.envs.Perturbation` settings (for domain
+            randomisation or robustness tests).
         device: env device.
         **options: keyword arguments of the suite's maker (``dmc_pixels``: ``frame_stack``,
             ``action_repeat``, ``image_size``).
