@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, get_type_hints
 
-_COUNTS = frozenset({"distractor_dim", "obs_delay", "action_delay", "action_repeated"})
-"""The ``apply_perturbations`` keywords that take an integer: their levels are passed as ints."""
+from torchrl_mtc.envs.perturbation import Perturbation
+
+_COUNTS = frozenset(name for name, hint in get_type_hints(Perturbation).items() if hint is int)
+"""The :class:`Perturbation` settings that take an integer: their levels are passed as ints."""
 
 
 @dataclass(frozen=True)
@@ -19,12 +21,12 @@ class PerturbationSweep:
 
     Args:
         name: the sweep's name, e.g. ``"obs_noise"``.
-        parameter: the keyword of :func:`torchrl_mtc.envs.apply_perturbations` that a level
-            sets, e.g. ``"obs_noise_std"``.
+        parameter: the :class:`~torchrl_mtc.envs.Perturbation` setting that a level sets,
+            e.g. ``"obs_noise_std"``.
         levels: the perturbation strengths, the unperturbed ``reference`` first.
         reference: the level at which the env is left unperturbed.
         label: x-axis label of the sweep's figures.
-        settings: further ``apply_perturbations`` keywords of some levels, e.g. the
+        settings: further ``Perturbation`` settings of some levels, e.g. the
             duration that goes with a probability of dropped values; a level without an
             entry sets ``parameter`` only.
     """
@@ -37,7 +39,7 @@ class PerturbationSweep:
     settings: Mapping[float, Mapping[str, Any]] = field(default_factory=dict, hash=False)
 
     def perturbation(self, level: float, base: Mapping[str, Any] | None = None) -> dict[str, Any]:
-        """The ``apply_perturbations`` keywords of ``level``, on top of ``base``.
+        """The ``Perturbation`` settings of ``level``, on top of ``base``.
 
         The reference level adds nothing, so the env is exactly the unperturbed one.
 
@@ -97,16 +99,18 @@ METAWORLD_SWEEPS: dict[str, PerturbationSweep] = {
 """The Meta-World sweeps: as :data:`PAPER_SWEEPS`, with action noise up to 2.0 (paper appendix)."""
 
 
-def _durations(parameter: str, durations: Mapping[float, int]) -> dict[float, dict[str, int]]:
-    """The ``settings`` that give each probability level of ``parameter`` its duration."""
-    return {level: {f"{parameter}_duration": duration} for level, duration in durations.items()}
-
-
 # The Real-World RL suite's combined challenge (Dulac-Arnold et al., 2020;
 # realworldrl_suite/environments/realworld_env.py, get_combined_challenge): easy, medium, hard.
 _RWRL_DELAYS = (0, 3, 6, 9)
 _RWRL_PROBABILITIES = (0.0, 0.01, 0.05, 0.1)
 _RWRL_DURATIONS = {0.01: 1, 0.05: 5, 0.1: 10}
+
+
+def _rwrl_events(parameter: str, label: str) -> PerturbationSweep:
+    """A sweep of dropped or stuck values: each probability level with its duration."""
+    durations = {p: {f"{parameter}_duration": d} for p, d in _RWRL_DURATIONS.items()}
+    return PerturbationSweep(parameter, parameter, _RWRL_PROBABILITIES, 0.0, label, durations)
+
 
 RWRL_SWEEPS: dict[str, PerturbationSweep] = {
     "action_delay": PerturbationSweep(
@@ -115,38 +119,10 @@ RWRL_SWEEPS: dict[str, PerturbationSweep] = {
     "obs_delay": PerturbationSweep(
         "obs_delay", "obs_delay", _RWRL_DELAYS, 0, "observation delay (steps)"
     ),
-    "obs_dropped": PerturbationSweep(
-        "obs_dropped",
-        "obs_dropped",
-        _RWRL_PROBABILITIES,
-        0.0,
-        "dropped observation probability",
-        _durations("obs_dropped", _RWRL_DURATIONS),
-    ),
-    "action_dropped": PerturbationSweep(
-        "action_dropped",
-        "action_dropped",
-        _RWRL_PROBABILITIES,
-        0.0,
-        "dropped action probability",
-        _durations("action_dropped", _RWRL_DURATIONS),
-    ),
-    "obs_stuck": PerturbationSweep(
-        "obs_stuck",
-        "obs_stuck",
-        _RWRL_PROBABILITIES,
-        0.0,
-        "stuck observation probability",
-        _durations("obs_stuck", _RWRL_DURATIONS),
-    ),
-    "action_stuck": PerturbationSweep(
-        "action_stuck",
-        "action_stuck",
-        _RWRL_PROBABILITIES,
-        0.0,
-        "stuck action probability",
-        _durations("action_stuck", _RWRL_DURATIONS),
-    ),
+    "obs_dropped": _rwrl_events("obs_dropped", "dropped observation probability"),
+    "action_dropped": _rwrl_events("action_dropped", "dropped action probability"),
+    "obs_stuck": _rwrl_events("obs_stuck", "stuck observation probability"),
+    "action_stuck": _rwrl_events("action_stuck", "stuck action probability"),
     "action_repeated": PerturbationSweep(
         "action_repeated", "action_repeated", (0, 1, 2), 0, "repeated steps per action"
     ),
