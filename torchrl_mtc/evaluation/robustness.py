@@ -11,7 +11,7 @@ from torchrl.envs import EnvBase
 
 from torchrl_mtc.envs.suites import env_suite
 from torchrl_mtc.envs.sweeps import PerturbationSweep
-from torchrl_mtc.evaluation.rollout import make_batched_env, run_episodes
+from torchrl_mtc.evaluation.rollout import Episodes, make_batched_env, run_episodes
 
 
 def robustness_sweep(
@@ -32,41 +32,33 @@ def robustness_sweep(
 ) -> list[dict[str, Any]]:
     """Runs ``episodes`` deterministic episodes of ``policy`` at every level of ``sweep``.
 
-    For each level, ``workers`` copies of ``make_env_fn(perturbation)`` (the perturbation
-    transforms inside each copy) are stepped as one batched env, with one batched policy
-    call per step (see :func:`~torchrl_mtc.evaluation.run_episodes`). Every level is seeded
-    with the same ``seed``, so the levels share their initial states and differ only by the
-    perturbation.
+    For each level, ``workers`` copies of ``make_env_fn(perturbation)``, each with its perturbation
+    transforms, are stepped as one batched env (:func:`~torchrl_mtc.evaluation.run_episodes`).
+    Every level is seeded with ``seed``: the levels differ only by the perturbation.
 
     Args:
         policy: the actor.
-        make_env_fn: builds one unbatched env from the keywords of
-            :func:`torchrl_mtc.envs.apply_perturbations`; it must be picklable when
-            ``parallel``.
-        sweep: a :class:`~torchrl_mtc.envs.PerturbationSweep` or the name of one of the
-            paper's sweeps of the ``"dmc"`` suite (:data:`~torchrl_mtc.envs.PAPER_SWEEPS`).
+        make_env_fn: builds one unbatched env from perturbation settings; picklable if ``parallel``.
+        sweep: a :class:`~torchrl_mtc.envs.PerturbationSweep` or a ``"dmc"`` suite's sweep name.
         levels: the levels to evaluate; defaults to the sweep's own.
         episodes: episodes per level (the paper uses 30).
         max_steps: the longest episode.
         workers: envs stepped together; defaults to ``episodes`` (one round per level).
-        parallel: step the envs in subprocesses (``ParallelEnv``) instead of in this
-            process (``SerialEnv``).
+        parallel: step the envs in subprocesses (``ParallelEnv``), not in this one (``SerialEnv``).
         seed: seed of every level's batched env (initial states, noise draws).
-        base_perturbation: perturbations every level keeps, e.g. the distractors the policy
-            was trained with (``{"distractor_dim": 8}``).
-        observation_shape: the shape of the policy's observation (without batch
-            dimensions); when given, a level whose env observes another shape raises
-            instead of running.
+        base_perturbation: settings every level keeps, e.g. the policy's distractors
+            (``{"distractor_dim": 8}``).
+        observation_shape: the policy's observation shape (without batch dimensions): a level
+            whose env observes another shape raises instead of running.
         observation_key: the policy's observation entry.
         on_episodes: called with the number of episodes finished (progress bars).
 
     Returns:
-        One row per episode: ``perturbation`` (the sweep's name), ``level``, ``episode``,
-        ``return`` and, when the env logs it (Meta-World), ``success`` (0 or 1).
+        One row per episode: ``perturbation`` (the sweep's name), ``level``, ``episode``, ``return``
+        and, when the env logs it (Meta-World), ``success`` (0 or 1).
 
     Raises:
-        ValueError: for an unknown sweep name, or a level at which the env's observation
-            shape differs from ``observation_shape``.
+        ValueError: for an unknown sweep name, or a level whose env observes another shape.
 
     Examples:
         >>> from torchrl_mtc.envs import make_env
@@ -84,18 +76,10 @@ def robustness_sweep(
     rows: list[dict[str, Any]] = []
     for level in sweep.levels:
         perturbation = sweep.perturbation(level, base_perturbation)
-        env = make_batched_env(
-            functools.partial(make_env_fn, perturbation),
-            min(workers or episodes, episodes),
-            parallel,
-        )
+        env_fn = functools.partial(make_env_fn, perturbation)
+        env = make_batched_env(env_fn, min(workers or episodes, episodes), parallel)
         try:
-            shape = list(env.observation_spec[observation_key].shape[env.batch_dims :])
-            if observation_shape is not None and shape != list(observation_shape):
-                raise ValueError(
-                    f"at {sweep.name}={level} the env observes {observation_key!r} of shape {shape}, "
-                    f"but the policy takes {list(observation_shape)} (perturbation {perturbation})."
-                )
+            _check_shape(env, observation_key, observation_shape, sweep.name, level, perturbation)
             env.set_seed(seed)
             result = run_episodes(
                 policy,
@@ -108,14 +92,33 @@ def robustness_sweep(
         finally:
             if not env.is_closed:  # a batched env starts its sub-envs on first use
                 env.close()
-        for episode, value in enumerate(result.returns):
-            row = {
-                "perturbation": sweep.name,
-                "level": level,
-                "episode": episode,
-                "return": float(value),
-            }
-            if result.success is not None:
-                row["success"] = float(result.success[episode])
-            rows.append(row)
+        rows += _episode_rows(sweep.name, level, result)
+    return rows
+
+
+def _check_shape(
+    env: EnvBase,
+    key: str,
+    shape: Sequence[int] | None,
+    sweep: str,
+    level: float,
+    perturbation: Mapping[str, Any],
+) -> None:
+    """Raises a ``ValueError`` when ``env`` observes ``key`` in another shape than ``shape``."""
+    observed = list(env.observation_spec[key].shape[env.batch_dims :])
+    if shape is not None and observed != list(shape):
+        raise ValueError(
+            f"at {sweep}={level} the env observes {key!r} of shape {observed}, "
+            f"but the policy takes {list(shape)} (perturbation {perturbation})."
+        )
+
+
+def _episode_rows(name: str, level: float, result: Episodes) -> list[dict[str, Any]]:
+    """The rows of one level's episodes (see :func:`robustness_sweep`)."""
+    rows = []
+    for episode, value in enumerate(result.returns):
+        row = {"perturbation": name, "level": level, "episode": episode, "return": float(value)}
+        if result.success is not None:
+            row["success"] = float(result.success[episode])
+        rows.append(row)
     return rows
