@@ -146,7 +146,8 @@ def perturbation_transforms(
         >>> [type(t).__name__ for t in perturbation_transforms(obs_delay=3, action_repeated=1)]
         ['ObservationDelay', 'RepeatedActions']
     """
-    return replace(perturbation or Perturbation(), **settings).transforms()
+    base = Perturbation() if perturbation is None else perturbation
+    return replace(base, **settings).transforms()
 
 
 def apply_perturbations(

@@ -126,7 +126,7 @@ class Perturbation:
     executed_action_key: str | None = None
 
     def __post_init__(self) -> None:
-        self.transforms()
+        self.transforms()  # the transforms check their values, with their own messages
 
     def to_config(self) -> dict[str, Any]:
         """The settings that differ from their defaults: ``Perturbation(**config)`` gives it back."""
