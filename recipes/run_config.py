@@ -252,14 +252,15 @@ def _check_perturbation(cfg: DictConfig) -> None:
     try:
         Perturbation(**perturbation)
     except (TypeError, ValueError) as error:
-        involved = [key for key in perturbation if _builds({k: v for k, v in perturbation.items() if k != key})]
+        involved = [key for key in perturbation if _builds_without(perturbation, key)]
         named = ", ".join(f"perturbation.{key}={perturbation[key]!r}" for key in involved)
         raise ValueError(f"{named or f'perturbation={perturbation!r}'}: {error}") from error
 
 
-def _builds(perturbation: dict[str, Any]) -> bool:
+def _builds_without(perturbation: dict[str, Any], key: str) -> bool:
+    """Whether ``perturbation`` builds with ``key`` left at its default."""
     try:
-        Perturbation(**perturbation)
+        Perturbation(**{k: v for k, v in perturbation.items() if k != key})
     except (TypeError, ValueError):
         return False
     return True

@@ -132,7 +132,7 @@ def make_gym_env(
 def perturbation_transforms(
     perturbation: Perturbation | None = None, **settings: Any
 ) -> list[Transform]:
-    """The perturbation transforms of ``perturbation`` and the settings given, in the order they apply.
+    """The transforms of ``perturbation`` and of the settings given, in the order they apply.
 
     Building them checks every value, without an env (see :class:`Perturbation`).
 
@@ -153,7 +153,7 @@ def perturbation_transforms(
 def apply_perturbations(
     env: EnvBase, perturbation: Perturbation | None = None, **settings: Any
 ) -> TransformedEnv:
-    """Appends the transforms of ``perturbation`` and the settings given (see :class:`Perturbation`).
+    """Appends the transforms of ``perturbation`` and of the settings given to ``env``.
 
     Args:
         env: the env to perturb; a :class:`~torchrl.envs.TransformedEnv` gets

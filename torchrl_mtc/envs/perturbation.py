@@ -129,7 +129,7 @@ class Perturbation:
         self.transforms()  # the transforms check their values, with their own messages
 
     def to_config(self) -> dict[str, Any]:
-        """The settings that differ from their defaults: ``Perturbation(**config)`` gives it back."""
+        """The settings that differ from their defaults, which ``Perturbation(**config)`` takes."""
         return {
             f.name: getattr(self, f.name)
             for f in fields(self)
