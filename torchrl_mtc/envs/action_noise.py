@@ -5,14 +5,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-from tensordict import NestedKey, TensorDictBase
-from torchrl.data import Bounded, Composite, Unbounded
+from tensordict import NestedKey
+from torchrl.data import Bounded
 
 from torchrl_mtc.envs._gaussian import GaussianNoiseTransform
+from torchrl_mtc.envs._stateful import ActionStateTransform
 from torchrl_mtc.envs._validation import format_values
 
 
-class ActionNoise(GaussianNoiseTransform):
+class ActionNoise(ActionStateTransform, GaussianNoiseTransform):
     """Adds Gaussian noise ``N(0, std^2)`` to the action the base env executes.
 
     The noisy action is clipped to the bounds of the action spec (the paper's
@@ -54,18 +55,10 @@ class ActionNoise(GaussianNoiseTransform):
         executed_action_key: NestedKey | None = None,
     ) -> None:
         super().__init__(
-            std,
-            in_keys_inv=[action_key],
-            out_keys_inv=[action_key],
-            seed_salt=f"ActionNoise{action_key!r}",
+            action_key, executed_action_key, std=std, seed_salt=f"ActionNoise{action_key!r}"
         )
         self.clip = clip
-        self.action_key = action_key
-        self.executed_action_key = executed_action_key
         self._bounds: tuple[torch.Tensor, torch.Tensor] | None = None
-
-    def _action_spec(self) -> Bounded | Unbounded:
-        return self.parent.full_action_spec[self.action_key]
 
     def _read_bounds(self) -> tuple[torch.Tensor, torch.Tensor]:
         spec = self._action_spec()
@@ -76,7 +69,10 @@ class ActionNoise(GaussianNoiseTransform):
             )
         return spec.space.low.to(spec.dtype), spec.space.high.to(spec.dtype)
 
-    def _perturb(self, action: torch.Tensor) -> torch.Tensor:
+    def _start(self, zero_action: torch.Tensor, mask: torch.Tensor | None) -> None:
+        """The noise carries nothing from one step to the next."""
+
+    def _execute(self, action: torch.Tensor) -> torch.Tensor:
         if self._noiseless:
             return action
         noisy = self._add_noise(action)
@@ -85,41 +81,6 @@ class ActionNoise(GaussianNoiseTransform):
                 self._bounds = self._read_bounds()
             noisy = noisy.clamp_(*self._bounds)
         return noisy
-
-    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
-        # ``tensordict`` is a copy of the caller's: the policy's action stays in the caller's.
-        action = tensordict.get(self.action_key, None)
-        if action is None:
-            if self.missing_tolerance:
-                return tensordict
-            raise KeyError(f"{self}: {self.action_key!r} not found in {tensordict}.")
-        executed = self._perturb(action)
-        tensordict.set(self.action_key, executed)
-        if self.executed_action_key is not None:
-            tensordict.set(self.executed_action_key, executed)
-        return tensordict
-
-    def _step(
-        self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
-    ) -> TensorDictBase:
-        if self.executed_action_key is not None:
-            next_tensordict.set(self.executed_action_key, tensordict.get(self.executed_action_key))
-        return next_tensordict
-
-    def _reset(
-        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
-    ) -> TensorDictBase:
-        if self.executed_action_key is not None:
-            tensordict_reset.set(self.executed_action_key, self._action_spec().zero())
-        return tensordict_reset
-
-    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        if self.executed_action_key is not None:
-            spec = self._action_spec()
-            observation_spec[self.executed_action_key] = Unbounded(
-                shape=spec.shape, dtype=spec.dtype, device=spec.device
-            )
-        return observation_spec
 
     def empty_cache(self) -> None:
         self._bounds = None
