@@ -112,9 +112,9 @@ class _ObservationEvents(ObservationStateTransform, _Events):
     def __init__(
         self,
         probability: float,
-        duration: int,
-        in_keys: list[NestedKey] | None,
-        out_keys: list[NestedKey] | None,
+        duration: int = 1,
+        in_keys: list[NestedKey] | None = None,
+        out_keys: list[NestedKey] | None = None,
     ) -> None:
         super().__init__(
             in_keys,
@@ -152,9 +152,9 @@ class _ActionEvents(ActionStateTransform, _Events):
     def __init__(
         self,
         probability: float,
-        duration: int,
-        action_key: NestedKey,
-        executed_action_key: NestedKey | None,
+        duration: int = 1,
+        action_key: NestedKey = "action",
+        executed_action_key: NestedKey | None = None,
     ) -> None:
         super().__init__(
             action_key,
@@ -216,15 +216,6 @@ class DroppedObservations(_ObservationEvents):
         True
     """
 
-    def __init__(
-        self,
-        probability: float,
-        duration: int = 1,
-        in_keys: list[NestedKey] | None = None,
-        out_keys: list[NestedKey] | None = None,
-    ) -> None:
-        super().__init__(probability, duration, in_keys, out_keys)
-
     def _emit(self, state: _Countdown, value: torch.Tensor) -> torch.Tensor:
         return self._drop(state, value, value.new_zeros(()))
 
@@ -282,15 +273,6 @@ class StuckObservations(_ObservationEvents):
         True
     """
 
-    def __init__(
-        self,
-        probability: float,
-        duration: int = 1,
-        in_keys: list[NestedKey] | None = None,
-        out_keys: list[NestedKey] | None = None,
-    ) -> None:
-        super().__init__(probability, duration, in_keys, out_keys)
-
     def _emit(self, state: _Countdown, value: torch.Tensor) -> torch.Tensor:
         return self._stick(state, value)
 
@@ -328,15 +310,6 @@ class DroppedActions(_ActionEvents):
         >>> bool((rollout["next", "executed_action"] == 0).all())
         True
     """
-
-    def __init__(
-        self,
-        probability: float,
-        duration: int = 1,
-        action_key: NestedKey = "action",
-        executed_action_key: NestedKey | None = None,
-    ) -> None:
-        super().__init__(probability, duration, action_key, executed_action_key)
 
     def _start(self, zero_action: torch.Tensor, mask: torch.Tensor | None) -> None:
         super()._start(zero_action, mask)
@@ -386,15 +359,6 @@ class StuckActions(_ActionEvents):
         True
     """
 
-    def __init__(
-        self,
-        probability: float,
-        duration: int = 1,
-        action_key: NestedKey = "action",
-        executed_action_key: NestedKey | None = None,
-    ) -> None:
-        super().__init__(probability, duration, action_key, executed_action_key)
-
     def _execute(self, action: torch.Tensor) -> torch.Tensor:
         return self._stick(self._state["events"], action)
 
@@ -434,15 +398,6 @@ class RepeatedActions(_ActionEvents):
         >>> rollout["next", "executed_action"].squeeze(-1).tolist()
         [0.25, 0.25, 0.75, 0.75, -1.0]
     """
-
-    def __init__(
-        self,
-        probability: float,
-        duration: int = 1,
-        action_key: NestedKey = "action",
-        executed_action_key: NestedKey | None = None,
-    ) -> None:
-        super().__init__(probability, duration, action_key, executed_action_key)
 
     def _start(self, zero_action: torch.Tensor, mask: torch.Tensor | None) -> None:
         # One countdown per env of the batch, over the whole action.
