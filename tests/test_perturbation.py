@@ -126,3 +126,9 @@ def test_the_executed_action_is_recorded_by_the_action_transform_closest_to_the_
     assert recorded[0].executed_action_key == "executed"
     delayed = Perturbation(action_repeated=1, action_delay=2, executed_action_key="e").transforms()
     assert [t.executed_action_key for t in delayed] == ["e", None]
+
+
+@pytest.mark.parametrize("value", [0.1, 0.0])
+def test_a_positional_setting_is_refused_with_the_keyword_form(value):
+    with pytest.raises(TypeError, match=r"give settings by keyword, e.g. apply_perturbations\(env, obs_noise_std=0.1\)"):
+        perturbation_transforms(value)

@@ -129,6 +129,16 @@ def make_gym_env(
     return TransformedEnv(env, DoubleToFloat())
 
 
+def _with_settings(perturbation: Perturbation | None, settings: dict[str, Any]) -> Perturbation:
+    """``perturbation`` (the unperturbed one for ``None``) with ``settings`` replacing its own."""
+    if perturbation is not None and not isinstance(perturbation, Perturbation):
+        raise TypeError(
+            f"perturbation must be a Perturbation or None, got {perturbation!r}; give settings by "
+            "keyword, e.g. apply_perturbations(env, obs_noise_std=0.1)."
+        )
+    return replace(Perturbation() if perturbation is None else perturbation, **settings)
+
+
 def perturbation_transforms(
     perturbation: Perturbation | None = None, **settings: Any
 ) -> list[Transform]:
@@ -146,8 +156,7 @@ def perturbation_transforms(
         >>> [type(t).__name__ for t in perturbation_transforms(obs_delay=3, action_repeated=1)]
         ['ObservationDelay', 'RepeatedActions']
     """
-    base = Perturbation() if perturbation is None else perturbation
-    return replace(base, **settings).transforms()
+    return _with_settings(perturbation, settings).transforms()
 
 
 def apply_perturbations(
