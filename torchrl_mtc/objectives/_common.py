@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import abc
+from dataclasses import dataclass
 from typing import Any
 
 from tensordict import TensorDict, TensorDictParams
@@ -74,6 +75,43 @@ class TwinCriticMixin:
 REDUCTIONS = ("mean", "sum", "none")
 
 
+@dataclass
+class OneStepLossKeys:
+    """Tensordict keys a one-step loss reads; change them with ``loss.set_keys(name=key)``.
+
+    Attributes:
+        action: the stored action. Defaults to ``"action"``.
+        state_action_value: the critic's output. Defaults to ``"state_action_value"``, or the
+            critic's only output key.
+        reward: the reward, under ``"next"``. Defaults to ``"reward"``.
+        done: the done flag, under ``"next"``. Defaults to ``"done"``.
+        terminated: the termination flag, under ``"next"``; bootstrapping stops only on it.
+            Defaults to ``"terminated"``.
+    """
+
+    action: NestedKey = "action"
+    state_action_value: NestedKey = "state_action_value"
+    reward: NestedKey = "reward"
+    done: NestedKey = "done"
+    terminated: NestedKey = "terminated"
+
+
+@dataclass
+class SliceLossKeys(OneStepLossKeys):
+    """The keys of :class:`OneStepLossKeys`, and those of a ``[B, T]`` batch of slices.
+
+    Attributes:
+        mask: the sampler's mask of real (not padded) slice steps; absent means every step is
+            real. Defaults to ``("collector", "mask")``.
+        traj_ids: the trajectory id of each step. A row whose id changes at a real step mixes
+            two trajectories and is refused; absent, rows are not checked. Defaults to
+            ``("collector", "traj_ids")``.
+    """
+
+    mask: NestedKey = ("collector", "mask")
+    traj_ids: NestedKey = ("collector", "traj_ids")
+
+
 def next_key(key: NestedKey) -> NestedKey:
     """``key`` under ``"next"`` as one flat key: ``("next", "agent", "reward")``, not nested."""
     return unravel_key(("next", key))
@@ -106,6 +144,7 @@ class OneStepTargetMixin:
     reads the done flag (``_reads_done``) and the entries of its output (``_output_keys``).
     """
 
+    default_value_estimator = ValueEstimators.TD0
     _reads_done = True
     _in_keys: list[NestedKey] | None = None
 

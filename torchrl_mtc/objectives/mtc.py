@@ -19,7 +19,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.sac import compute_rsample_log_prob
-from torchrl.objectives.utils import ValueEstimators, _reduce, distance_loss, hold_out_net
+from torchrl.objectives.utils import _reduce, distance_loss, hold_out_net
 
 from torchrl_mtc.data.replay import check_slice_rows
 from torchrl_mtc.modules.encoder import GaussianEncoder
@@ -27,6 +27,7 @@ from torchrl_mtc.modules.history import window_latents
 from torchrl_mtc.modules.predictors import ActionPredictor, LatentDynamicsPredictor
 from torchrl_mtc.objectives._common import (
     OneStepTargetMixin,
+    SliceLossKeys,
     TwinCriticMixin,
     next_key,
     resolve_target_entropy,
@@ -233,36 +234,10 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
         11
     """
 
-    @dataclass
-    class _AcceptedKeys:
-        """Tensordict keys the loss reads; change them with ``loss.set_keys(name=key)``.
-
-        Attributes:
-            action: the stored action. Defaults to ``"action"``.
-            reward: the reward, under ``"next"``. Defaults to ``"reward"``.
-            done: the done flag, under ``"next"``. Defaults to ``"done"``.
-            terminated: the termination flag, under ``"next"``; bootstrapping stops only on it.
-                Defaults to ``"terminated"``.
-            state_action_value: the critic's output. Defaults to ``"state_action_value"``, or
-                the critic's only output key.
-            mask: the sampler's mask of real (not padded) slice positions; absent means all
-                positions are real. Defaults to ``("collector", "mask")``.
-            traj_ids: the trajectory id of each step. A row whose id changes at a real position
-                mixes two trajectories and is refused; absent, rows are not checked. Defaults to
-                ``("collector", "traj_ids")``.
-        """
-
-        action: NestedKey = "action"
-        reward: NestedKey = "reward"
-        done: NestedKey = "done"
-        terminated: NestedKey = "terminated"
-        state_action_value: NestedKey = "state_action_value"
-        mask: NestedKey = ("collector", "mask")
-        traj_ids: NestedKey = ("collector", "traj_ids")
+    _AcceptedKeys = SliceLossKeys
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
-    default_value_estimator = ValueEstimators.TD0
 
     qvalue_network: TensorDictModule
     qvalue_network_params: TensorDictParams

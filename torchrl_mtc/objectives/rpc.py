@@ -22,13 +22,13 @@ from torchrl.modules import ProbabilisticActor
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.sac import compute_rsample_log_prob
 from torchrl.objectives.utils import (
-    ValueEstimators,
     _reduce,
     distance_loss,
 )
 
 from torchrl_mtc.modules.rpc import RPCEncoder, RPCPredictor, normal_kl
 from torchrl_mtc.objectives._common import (
+    OneStepLossKeys,
     OneStepTargetMixin,
     TwinCriticMixin,
     next_key,
@@ -158,32 +158,10 @@ class RPCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
         ['loss_qvalue', 'loss_actor', 'loss_alpha', 'loss_lambda']
     """
 
-    @dataclass
-    class _AcceptedKeys:
-        """Tensordict keys the loss reads; change them with ``loss.set_keys(name=key)``.
-
-        Attributes:
-            action: the stored action. Defaults to ``"action"``.
-            value: the next-state value handed to the value estimator. Defaults to
-                ``"state_value"``.
-            state_action_value: the critic's output. Defaults to ``"state_action_value"``, or the
-                critic's only output key.
-            reward: the reward, under ``"next"``. Defaults to ``"reward"``.
-            done: the done flag, under ``"next"``. Defaults to ``"done"``.
-            terminated: the termination flag, under ``"next"``; bootstrapping stops only on it.
-                Defaults to ``"terminated"``.
-        """
-
-        action: NestedKey = "action"
-        value: NestedKey = "state_value"
-        state_action_value: NestedKey = "state_action_value"
-        reward: NestedKey = "reward"
-        done: NestedKey = "done"
-        terminated: NestedKey = "terminated"
+    _AcceptedKeys = OneStepLossKeys
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
-    default_value_estimator = ValueEstimators.TD0
 
     qvalue_network: TensorDictModule
     qvalue_network_params: TensorDictParams

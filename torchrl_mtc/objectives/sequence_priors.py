@@ -36,7 +36,6 @@ from torchrl.modules import ProbabilisticActor
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.sac import compute_rsample_log_prob
 from torchrl.objectives.utils import (
-    ValueEstimators,
     _reduce,
     distance_loss,
 )
@@ -46,6 +45,7 @@ from torchrl_mtc.modules._layers import check_positive_int, clamped_log_std, mlp
 from torchrl_mtc.objectives._common import (
     AbstractLossMeta,
     OneStepTargetMixin,
+    SliceLossKeys,
     TwinCriticMixin,
     next_key,
     resolve_target_entropy,
@@ -340,35 +340,10 @@ class SequencePriorSACLoss(OneStepTargetMixin, TwinCriticMixin, LossModule, meta
         generator (torch.Generator, optional): draws C; the global torch RNG by default.
     """
 
-    @dataclass
-    class _AcceptedKeys:
-        """Tensordict keys the loss reads; change them with ``loss.set_keys(name=key)``.
-
-        Attributes:
-            action: the stored action. Defaults to ``"action"``.
-            state_action_value: the critic's output. Defaults to ``"state_action_value"``.
-            reward: the reward, under ``"next"``. Defaults to ``"reward"``.
-            done: the done flag, under ``"next"``. Defaults to ``"done"``.
-            terminated: the termination flag, under ``"next"``; bootstrapping stops only on
-                it. Defaults to ``"terminated"``.
-            mask: the sampler's mask of real (not padded) slice steps; absent means every step
-                is real. Defaults to ``("collector", "mask")``.
-            traj_ids: the trajectory id of each step. A row whose id changes at a real step
-                mixes two trajectories and is refused; absent, rows are not checked. Defaults to
-                ``("collector", "traj_ids")``.
-        """
-
-        action: NestedKey = "action"
-        state_action_value: NestedKey = "state_action_value"
-        reward: NestedKey = "reward"
-        done: NestedKey = "done"
-        terminated: NestedKey = "terminated"
-        mask: NestedKey = ("collector", "mask")
-        traj_ids: NestedKey = ("collector", "traj_ids")
+    _AcceptedKeys = SliceLossKeys
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
-    default_value_estimator = ValueEstimators.TD0
 
     actor_network: ProbabilisticActor
     actor_network_params: TensorDictParams
