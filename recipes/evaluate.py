@@ -26,6 +26,7 @@ from evaluate_utils import (
     resolve_sweeps,
     sweep_names,
     write_csv,
+    write_trajectory_metrics,
 )
 from omegaconf import DictConfig
 from run_config import config_errors
@@ -37,7 +38,6 @@ from torchrl_mtc.evaluation import (
     record_episode,
     robustness_sweep,
 )
-from torchrl_mtc.metrics import action_predictability, plot_trajectories, trajectory_compressibility
 
 
 @hydra.main(config_path="../configs", config_name="evaluate", version_base="1.3")
@@ -99,47 +99,7 @@ def main(cfg: DictConfig) -> None:
         )
         env.close()
         bar.update(trajectories)
-        sizes = trajectory_compressibility(zip(states, actions, strict=True))
-        write_csv(
-            out / "compressibility.csv",
-            [
-                {**labels, "trajectory": i, "steps": states.shape[1], "compressed_bytes": int(size)}
-                for i, size in enumerate(sizes)
-            ],
-            ("task", "method", "seed", "trajectory", "steps", "compressed_bytes"),
-        )
-        nll = action_predictability(
-            actions, horizons=tuple(cfg.horizons), epochs=cfg.predictor_epochs, seed=cfg.seed
-        )
-        write_csv(
-            out / "predictability.csv",
-            [{**labels, "horizon": horizon, "nll": value} for horizon, value in nll.items()],
-            ("task", "method", "seed", "horizon", "nll"),
-        )
-        state_columns = [f"state_{i}" for i in range(states.shape[2])]
-        action_columns = [f"action_{i}" for i in range(actions.shape[2])]
-        first_trajectory = [
-            {
-                **labels,
-                "step": t,
-                **dict(zip(state_columns, state, strict=True)),
-                **dict(zip(action_columns, action, strict=True)),
-            }
-            for t, (state, action) in enumerate(zip(states[0].tolist(), actions[0].tolist(), strict=True))
-        ]
-        write_csv(
-            out / "trajectory.csv",
-            first_trajectory,
-            ("task", "method", "seed", "step", *state_columns, *action_columns),
-        )
-        plot_trajectories(
-            {run.method: states[0]},
-            {run.method: actions[0]},
-            out / "trajectories.png",
-            state_dims=tuple(range(min(2, states.shape[2]))),
-            action_dims=tuple(range(min(2, actions.shape[2]))),
-            num_steps=min(steps, 250),
-        )
+        write_trajectory_metrics(out, labels, states, actions, cfg, plot_steps=min(steps, 250))
     if cfg.video:
         bar.set_postfix(sweep="video")
         env = env_fn(run.perturbation)

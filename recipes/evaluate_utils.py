@@ -16,7 +16,12 @@ from torchrl.envs import EnvBase
 from torchrl.modules import ProbabilisticActor
 
 from torchrl_mtc.envs import PAPER_SWEEPS, RWRL_SWEEPS, PerturbationSweep, env_suite, make_env
-from torchrl_mtc.metrics import mean_confidence_interval
+from torchrl_mtc.metrics import (
+    action_predictability,
+    mean_confidence_interval,
+    plot_trajectories,
+    trajectory_compressibility,
+)
 from torchrl_mtc.modules.spec import NetworkSpec
 from torchrl_mtc.training import CheckpointManager, actor_from_payload, load_policy, network_spec
 
@@ -248,3 +253,47 @@ def plot_sweeps(
     figure.savefig(path, dpi=120)
     plt.close(figure)
     return path
+
+
+def write_trajectory_metrics(
+    out: Path,
+    labels: Mapping[str, Any],
+    states: np.ndarray,
+    actions: np.ndarray,
+    cfg: DictConfig,
+    *,
+    plot_steps: int,
+) -> None:
+    """Writes compressibility.csv, predictability.csv, trajectory.csv (the first trajectory) and
+    trajectories.png of the ``[N, T, dim]`` states and actions of the measured trajectories."""
+    sizes = trajectory_compressibility(zip(states, actions, strict=True))
+    write_csv(
+        out / "compressibility.csv",
+        [
+            {**labels, "trajectory": i, "steps": states.shape[1], "compressed_bytes": int(size)}
+            for i, size in enumerate(sizes)
+        ],
+        (*labels, "trajectory", "steps", "compressed_bytes"),
+    )
+    nll = action_predictability(actions, horizons=tuple(cfg.horizons), epochs=cfg.predictor_epochs, seed=cfg.seed)
+    write_csv(
+        out / "predictability.csv",
+        [{**labels, "horizon": horizon, "nll": value} for horizon, value in nll.items()],
+        (*labels, "horizon", "nll"),
+    )
+    state_columns = [f"state_{i}" for i in range(states.shape[2])]
+    action_columns = [f"action_{i}" for i in range(actions.shape[2])]
+    first_trajectory = [
+        {**labels, "step": t, **dict(zip(state_columns, state, strict=True)), **dict(zip(action_columns, action, strict=True))}
+        for t, (state, action) in enumerate(zip(states[0].tolist(), actions[0].tolist(), strict=True))
+    ]
+    write_csv(out / "trajectory.csv", first_trajectory, (*labels, "step", *state_columns, *action_columns))
+    method = labels["method"]
+    plot_trajectories(
+        {method: states[0]},
+        {method: actions[0]},
+        out / "trajectories.png",
+        state_dims=tuple(range(min(2, states.shape[2]))),
+        action_dims=tuple(range(min(2, actions.shape[2]))),
+        num_steps=plot_steps,
+    )
