@@ -1,6 +1,9 @@
 """What the losses compute does not change: each preset's fp32 outputs and gradients, for the
 weights, batch and sampling seed recorded in ``fixtures/golden_losses.pt``, are bit for bit
-those of the commit that wrote the file (``fixtures/write_golden_losses.py``)."""
+those of the commit that wrote the file (``fixtures/write_golden_losses.py``) on a CPU of the
+instruction set it was written on (``cpu_capability``). Another instruction set's fp32 kernels
+sum in another order: there they agree within ``OTHER_CPU_TOLERANCE``, relative to each
+tensor's largest value."""
 
 from __future__ import annotations
 
@@ -12,16 +15,22 @@ from tests.golden import GOLDEN_CASES, GOLDEN_PATH, build_case, loss_and_gradien
 from torchrl_mtc.data import unread_policy_entries
 
 GOLDEN = torch.load(GOLDEN_PATH, weights_only=True)
+# the file was written on an AVX2-only CPU (AMD Zen 3); on an AVX512 one (Xeon, AMX) the cases differ
+# by 1.8e-7 to 5.7e-6 (sac_history), each tensor relative to its largest value
+WRITTEN_ON = GOLDEN.get("cpu_capability", "AVX2")
+OTHER_CPU_TOLERANCE = 1e-5
 
 
 def _mismatches(expected: dict[str, torch.Tensor], actual: dict[str, torch.Tensor]) -> list[str]:
     problems = [f"{key}: missing" for key in expected if key not in actual]
     problems += [f"{key}: not in the golden file" for key in actual if key not in expected]
+    tolerance = 0.0 if torch.backends.cpu.get_cpu_capability() == WRITTEN_ON else OTHER_CPU_TOLERANCE
     for key in expected.keys() & actual.keys():
         if not torch.equal(expected[key], actual[key]):
             scale = expected[key].abs().max().clamp_min(1e-12)
             difference = (expected[key].float() - actual[key].float()).abs().max() / scale
-            problems.append(f"{key}: differs (max relative difference {difference.item():.2e})")
+            if difference > tolerance:
+                problems.append(f"{key}: differs (max relative difference {difference.item():.2e})")
     return problems
 
 
