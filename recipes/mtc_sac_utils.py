@@ -21,7 +21,7 @@ from torchrl_mtc.data import make_history_replay_buffer
 from torchrl_mtc.envs import env_suite, make_env
 from torchrl_mtc.modules import MTCNetworks, with_observation_history
 from torchrl_mtc.modules.spec import NetworkSpec
-from torchrl_mtc.objectives import UNREGULARISED_PRESETS, make_loss, preset_networks
+from torchrl_mtc.objectives import make_loss, preset, preset_networks
 
 # Launchers such as submitit run each job in a fresh interpreter that unpickles it and imports
 # the recipes' helper modules; it inherits this environment, so their folder goes on its path.
@@ -29,9 +29,6 @@ os.environ["PYTHONPATH"] = os.pathsep.join(
     path for path in (str(Path(__file__).resolve().parent), os.environ.get("PYTHONPATH")) if path
 )
 
-# Keys of configs/algo that are not loss arguments (``fixes``: the other groups' values an algo
-# trains with, which run_config checks).
-_NOT_LOSS_ARGUMENTS = ("name", "preset", "alpha_lr", "fixes")
 
 
 def seed_everything(seed: int) -> None:
@@ -78,26 +75,24 @@ def make_network_spec(cfg: DictConfig, env: EnvBase) -> NetworkSpec:
         key,
         tuple(env.observation_spec_unbatched[key].shape),
         **OmegaConf.to_container(cfg.network, resolve=True),
-        **preset_networks(cfg.algo.preset, cfg.algo.bound_weight),
+        **preset_networks(cfg.algo.preset, cfg.algo.get("bound_weight", 0.0)),
         policy_history=cfg.algo.policy_history,
     )
 
 
 def make_loss_module(cfg: DictConfig, networks: MTCNetworks, env: EnvBase) -> LossModule:
-    algo = OmegaConf.to_container(cfg.algo, resolve=True)
-    arguments = {key: value for key, value in algo.items() if key not in _NOT_LOSS_ARGUMENTS}
-    return make_loss(
-        cfg.algo.preset,
-        networks,
-        action_spec=env.action_spec_unbatched,
-        precision=cfg.precision,
-        **arguments,
-    )
+    """The loss of the algo's preset from the ``algo`` keys it takes; the others (``name``,
+    ``alpha_lr``, ``fixes``, and the MTC settings that a SAC run folder of an earlier release
+    holds) are not loss arguments."""
+    accepts = preset(cfg.algo.preset).accepts
+    given = {**OmegaConf.to_container(cfg.algo, resolve=True), "precision": cfg.precision}
+    arguments = {key: value for key, value in given.items() if key in accepts}
+    return make_loss(cfg.algo.preset, networks, action_spec=env.action_spec_unbatched, **arguments)
 
 
 def loss_autocast(cfg: DictConfig) -> torch.dtype | None:
     """bfloat16 autocast around the losses that have no precision setting of their own."""
-    if cfg.precision == "bf16" and cfg.algo.preset in UNREGULARISED_PRESETS:
+    if cfg.precision == "bf16" and not preset(cfg.algo.preset).regularised:
         return torch.bfloat16
     return None
 

@@ -21,16 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_mtc.envs import env_suite
 from torchrl_mtc.envs.perturbation import PERTURBATION_SETTINGS, Perturbation
-from torchrl_mtc.objectives import (
-    HISTORY_POLICY_PRESETS,
-    LEARNED_ALPHA_PRESETS,
-    PIXEL_AUXILIARY_PRESETS,
-    PRESETS,
-    RPC_ORIG_PRESETS,
-    UNREGULARISED_PRESETS,
-    preset_arguments,
-    preset_value,
-)
+from torchrl_mtc.objectives import PRESETS, preset, preset_value
 from torchrl_mtc.training import cpu_has_native_bf16
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
@@ -179,14 +170,15 @@ def check_device(name: str) -> None:
 def validate_config(cfg: DictConfig) -> None:
     """Checks every value of a training config; the first problem raises a ``ValueError``."""
     _check(cfg, "algo.preset", lambda v: v in PRESETS, f"one of {sorted(PRESETS)}")
+    row = preset(cfg.algo.preset)
     pixels = env_suite(cfg.env.family).pixels
-    if cfg.algo.preset in PIXEL_AUXILIARY_PRESETS and not pixels:
+    if row.observation == "pixels" and not pixels:
         raise ValueError(
             f"algo={cfg.algo.name!r} trains a pixel trunk; env.family={cfg.env.family!r} observes "
             "states. Use a dmc_pixels task."
         )
-    if cfg.algo.preset in RPC_ORIG_PRESETS and pixels:
-        raise ValueError(f"algo={cfg.algo.name!r} (RPC-Orig) reads states; {cfg.env.name} observes pixels.")
+    if row.observation == "states" and pixels:
+        raise ValueError(f"algo={cfg.algo.name!r} reads states; {cfg.env.name} observes pixels.")
     _non_negative_int(cfg, "seed")
     _positive_int(cfg, "time_estimate_updates")
     _check(cfg, "threads", lambda v: v is None or (_is_int(v) and v >= 1), "null (torch's default) or an integer >= 1")
@@ -218,7 +210,7 @@ def validate_config(cfg: DictConfig) -> None:
         _positive_real(cfg, key)
     _real_in(cfg, "optim.tau", 0.0, 1.0, open_low=True)
     _real_in(cfg, "algo.gamma", 0.0, 1.0)
-    if cfg.algo.preset not in UNREGULARISED_PRESETS:
+    if row.regularised:
         if cfg.algo.fixed_alpha:
             _check(cfg, "algo.alpha_init", lambda v: _is_real(v) and v >= 0, "a finite number >= 0")
         else:
@@ -269,9 +261,10 @@ def _builds_without(perturbation: dict[str, Any], key: str) -> bool:
 def _check_preset(cfg: DictConfig) -> None:
     """What the algo's preset fixes: its loss arguments, its temperature, the groups in ``algo.fixes``."""
     name = cfg.algo.name
-    for key, value in preset_arguments(cfg.algo.preset).items():
+    row = preset(cfg.algo.preset)
+    for key, value in row.fixes.items():
         _check(cfg, f"algo.{key}", lambda v, fixed=value: v == fixed, f"{value!r}, which algo={name!r} fixes")
-    if cfg.algo.preset in LEARNED_ALPHA_PRESETS:
+    if row.learned_alpha:
         _check(cfg, "algo.fixed_alpha", lambda v: v is False, f"false: algo={name!r} learns its temperature")
     if cfg.algo.get("fixes") is None:
         return
@@ -294,10 +287,12 @@ def _check_policy_history(cfg: DictConfig) -> None:
     if history == 1:
         return
     key = f"algo.policy_history={history}"
-    if cfg.algo.preset not in HISTORY_POLICY_PRESETS:
+    row = preset(cfg.algo.preset)
+    if not row.history_policy:
+        histories = [name for name, other in PRESETS.items() if other.history_policy]
         raise ValueError(
             f"{key}: algo={cfg.algo.name!r} trains a policy on the current observation; history "
-            f"policies are trained by the presets {list(HISTORY_POLICY_PRESETS)} (algo=mtc_history, "
+            f"policies are trained by the presets {histories} (algo=mtc_history, "
             "algo=sac_history). Use algo.policy_history=1."
         )
     if env_suite(cfg.env.family).pixels:
@@ -305,7 +300,7 @@ def _check_policy_history(cfg: DictConfig) -> None:
             f"{key}: {cfg.env.name} observes pixels, already a stack of frames; history policies "
             "read state vectors. Use algo.policy_history=1."
         )
-    if cfg.algo.preset not in UNREGULARISED_PRESETS and history > cfg.algo.history_length:
+    if row.regularised and history > cfg.algo.history_length:
         raise ValueError(
             f"{key} is larger than algo.history_length={cfg.algo.history_length}: MTC's policy "
             "reads its history from the replay slices, which hold algo.history_length steps up to "

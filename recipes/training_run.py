@@ -27,10 +27,10 @@ from torchrl.objectives import SoftUpdate
 from torchrl_mtc.data import unread_policy_entries
 from torchrl_mtc.evaluation import run_episodes
 from torchrl_mtc.objectives import (
-    UNREGULARISED_PRESETS,
     AuxiliaryPixelSACLoss,
     TrunkSoftUpdate,
     loss_parameter_groups,
+    preset,
 )
 from torchrl_mtc.training import (
     METRIC_COLUMNS,
@@ -157,6 +157,6 @@ class TrainingRun:
             path / "metrics.csv",
             path / "learning_curve.png",
             title=cfg.run_name,
-            target_bound=None if cfg.algo.preset in UNREGULARISED_PRESETS else cfg.algo.target_bound,
+            target_bound=cfg.algo.target_bound if preset(cfg.algo.preset).regularised else None,
         )
         self.folder.lock.release()

@@ -7,7 +7,7 @@ from tensordict import TensorDict
 from torchrl.data import Bounded
 
 from torchrl_mtc.modules import MTCNetworks, make_mtc_networks
-from torchrl_mtc.objectives import MTCLoss
+from torchrl_mtc.objectives import MTCLoss, make_loss
 
 # Overrides that make a recipe run take seconds: tiny networks, short episodes, few frames.
 TINY_RECIPE_OVERRIDES = [
@@ -44,16 +44,9 @@ def small_networks(seed: int = 0, action_predictor: bool = True) -> MTCNetworks:
 
 
 def small_loss(networks: MTCNetworks | None = None, **kwargs) -> MTCLoss:
+    """The ``mtc`` preset's loss on ``networks`` (default :func:`small_networks`), H = 4."""
     networks = networks if networks is not None else small_networks()
-    kwargs.setdefault("history_length", 4)
-    return MTCLoss(
-        networks.encoder,
-        networks.policy,
-        networks.qvalue,
-        networks.dynamics_predictor,
-        networks.action_predictor,
-        **kwargs,
-    )
+    return make_loss("mtc", networks, **{"history_length": 4, **kwargs})
 
 
 def slice_batch(batch: int = 16, steps: int = 4, seed: int = 0, terminated_fraction: float = 0.0) -> TensorDict:

@@ -13,8 +13,6 @@ from torchrl.objectives.sac import compute_rsample_log_prob
 
 from torchrl_mtc.modules import NetworkSpec, make_critic, make_policy
 from torchrl_mtc.objectives import (
-    LEARNED_ALPHA_PRESETS,
-    PIXEL_AUXILIARY_PRESETS,
     PRESETS,
     MTCLoss,
     loss_parameter_groups,
@@ -374,7 +372,7 @@ def test_fixed_alpha_is_a_buffer_that_no_loss_trains():
 def _preset_networks(preset: str):
     """Small networks of the kind ``preset`` trains (pixels for CURL and SAC-AE)."""
     torch.manual_seed(0)
-    pixels = preset in PIXEL_AUXILIARY_PRESETS
+    pixels = PRESETS[preset].observation == "pixels"
     spec = NetworkSpec(
         "pixels" if pixels else "observation",
         (9, 32, 32) if pixels else (OBS_DIM,),
@@ -390,11 +388,13 @@ def _preset_networks(preset: str):
     return spec.build(_spec())
 
 
-@pytest.mark.parametrize("preset", sorted(set(PRESETS) - set(LEARNED_ALPHA_PRESETS)))
+@pytest.mark.parametrize("preset", sorted(name for name, row in PRESETS.items() if not row.learned_alpha))
 def test_every_preset_that_can_fix_alpha_keeps_it_untrained(preset):
     networks = _preset_networks(preset)
-    learned = make_loss(preset, networks, fixed_alpha=False, alpha_init=0.3, entropy_init=0.2)
-    fixed = make_loss(preset, networks, fixed_alpha=True, alpha_init=0.3, entropy_init=0.2)
+    initial = {key: value for key, value in {"alpha_init": 0.3, "entropy_init": 0.2}.items()
+               if key in PRESETS[preset].accepts}
+    learned = make_loss(preset, networks, fixed_alpha=False, **initial)
+    fixed = make_loss(preset, networks, fixed_alpha=True, **initial)
     # MTC's alpha is its total-correlation multiplier (alpha_init); the SAC losses' the temperature
     key, value = ("loss_tc_alpha", 0.3) if isinstance(fixed, MTCLoss) else ("loss_alpha", 0.2)
     assert len(loss_parameter_groups(learned)[key]) == 1
@@ -405,7 +405,7 @@ def test_every_preset_that_can_fix_alpha_keeps_it_untrained(preset):
     assert not any(p.requires_grad for name, p in fixed.named_buffers() if "alpha" in name)
 
 
-@pytest.mark.parametrize("preset", LEARNED_ALPHA_PRESETS)
+@pytest.mark.parametrize("preset", [name for name, row in PRESETS.items() if row.learned_alpha])
 def test_a_preset_that_learns_its_temperature_refuses_fixed_alpha(preset):
     networks = _preset_networks(preset)
     assert len(loss_parameter_groups(make_loss(preset, networks, fixed_alpha=False))["loss_alpha"]) == 1

@@ -17,7 +17,7 @@ from tests._factories import (
     small_networks,
     with_real_steps,
 )
-from torchrl_mtc.modules.pixels import make_pixel_mtc_networks
+from torchrl_mtc.modules import make_pixel_mtc_networks
 from torchrl_mtc.objectives import (
     PRESETS,
     MTCLoss,
@@ -132,18 +132,19 @@ def test_rpc_preset_is_one_step_without_action_predictor():
         loss(slice_batch(steps=4))
 
 
-@pytest.mark.parametrize("trained_positions", TRAINED_POSITIONS)
-def test_invariant_3_each_key_moves_only_its_group_unfused(trained_positions):
+def _loss_groups_and_outputs(trained_positions: int, fused: bool):
+    """A loss with both bounds weighted, its parameter groups (as ids) and its outputs."""
     networks = small_networks()
     loss = small_loss(
-        networks,
-        alpha_init=0.3,
-        bound_weight=0.4,
-        fused_predictor_pass=False,
-        trained_positions=trained_positions,
+        networks, alpha_init=0.3, bound_weight=0.4, fused_predictor_pass=fused, trained_positions=trained_positions
     )
     groups = {key: _ids(params) for key, params in loss.parameter_groups().items()}
-    out = loss(slice_batch(steps=loss.slice_length))
+    return networks, loss, groups, loss(slice_batch(steps=loss.slice_length))
+
+
+@pytest.mark.parametrize("trained_positions", TRAINED_POSITIONS)
+def test_invariant_3_each_key_moves_only_its_group_unfused(trained_positions):
+    _, loss, groups, out = _loss_groups_and_outputs(trained_positions, fused=False)
     for key in LOSS_KEYS:
         moved = _nonzero_grad_params(loss, out[key])
         assert moved, f"{key} moves nothing"
@@ -153,16 +154,7 @@ def test_invariant_3_each_key_moves_only_its_group_unfused(trained_positions):
 
 @pytest.mark.parametrize("trained_positions", TRAINED_POSITIONS)
 def test_invariant_3_fused_pass_routes_the_bound_through_loss_predictor(trained_positions):
-    networks = small_networks()
-    loss = small_loss(
-        networks,
-        alpha_init=0.3,
-        bound_weight=0.4,
-        fused_predictor_pass=True,
-        trained_positions=trained_positions,
-    )
-    groups = {key: _ids(params) for key, params in loss.parameter_groups().items()}
-    out = loss(slice_batch(steps=loss.slice_length))
+    networks, loss, groups, out = _loss_groups_and_outputs(trained_positions, fused=True)
     for key in ("loss_qvalue", "loss_tc_alpha", "loss_entropy", "loss_actor"):
         assert _nonzero_grad_params(loss, out[key]) <= groups[key], key
     moved = _nonzero_grad_params(loss, out["loss_predictor"])
@@ -814,18 +806,14 @@ def test_parameter_groups_give_the_shared_pixel_trunk_to_the_critic(preset):
 
 
 def test_presets_fix_only_what_differs_from_mtc():
-    assert PRESETS == {
-        "mtc": {},
-        "mtc_noa": {"bound_weight": 0.0},
-        "rpc": {"history_length": 1, "bound_weight": 0.0},
-        "sac": {"history_length": 1, "trained_positions": 1},
-        "sac_encoder": {"history_length": 1, "trained_positions": 1},
-        "lz_sac": {"history_length": 50, "trained_positions": 1},
-        "spac": {"history_length": 20, "trained_positions": 1},
-        "rpc_orig": {"history_length": 1, "trained_positions": 1},
-        "curl": {"history_length": 1, "trained_positions": 1},
-        "sac_ae": {"history_length": 1, "trained_positions": 1},
+    # the MTC presets differ from MTC in the action bound and H only; the others train one step
+    assert {name: dict(row.fixes) for name, row in PRESETS.items() if row.regularised} == {
+        "mtc": {}, "mtc_noa": {"bound_weight": 0.0}, "rpc": {"history_length": 1, "bound_weight": 0.0}
     }
+    assert all(row.fixes["trained_positions"] == 1 for row in PRESETS.values() if not row.regularised)
+    assert (PRESETS["lz_sac"].fixes["history_length"], PRESETS["spac"].fixes["history_length"]) == (50, 20)
+    with pytest.raises(TypeError):
+        PRESETS["mtc"].fixes["bound_weight"] = 0.0
     assert preset_value("rpc", "history_length", 8) == 1
     assert preset_value("mtc_noa", "bound_weight", 1e-6) == 0.0
     assert preset_value("mtc_noa", "history_length", 5) == 5
@@ -844,11 +832,12 @@ def test_make_loss_keeps_mtc_defaults_and_takes_what_presets_leave_free():
     # restating a fixed value is allowed
     rpc = make_loss("rpc", networks, history_length=1, bound_weight=0.0)
     assert rpc.history_length == 1
-    # the sac preset ignores the arguments only MTC has, and refuses unknown ones
-    sac = make_loss("sac", networks, bound_weight=1e-6, alpha_init=1e-6, fixed_alpha=False)
+    # the sac preset takes SAC's settings and refuses the arguments only MTC has, by name
+    sac = make_loss("sac", networks, entropy_init=0.2, fixed_alpha=False, policy_history=3)
     assert isinstance(sac, SACLoss)
-    with pytest.raises(TypeError, match=r"unknown loss arguments for preset 'sac': \['lr'\]"):
-        make_loss("sac", networks, lr=1e-3)
+    for name in ("lr", "bound_weight", "alpha_init", "precision"):
+        with pytest.raises(TypeError, match=rf"unknown loss arguments for preset 'sac': \['{name}'\]; it takes"):
+            make_loss("sac", networks, **{name: 1e-3})
 
 
 @pytest.mark.parametrize(

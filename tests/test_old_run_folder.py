@@ -1,6 +1,8 @@
 """Files written by older code keep working: the policy files under ``docs/results/`` load and
-act, and ``fixtures/run_folder_b472fd5`` (a tiny finger_spin MTC run of commit b472fd5, K = 2,
-checkpointed at 300 of 300 frames with its replay dump) evaluates, resumes and trains on."""
+act, ``fixtures/run_folder_b472fd5`` (a tiny finger_spin MTC run of commit b472fd5, K = 2,
+checkpointed at 300 of 300 frames with its replay dump) evaluates, resumes and trains on, and so
+does ``fixtures/run_folder_sac_f902ca6`` (SAC, the same settings, from when ``algo=sac`` inherited
+MTC's settings)."""
 
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ from torchrl_mtc.training import load_policy, network_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 OLD_RUN = ROOT / "tests" / "fixtures" / "run_folder_b472fd5"
+OLD_SAC_RUN = ROOT / "tests" / "fixtures" / "run_folder_sac_f902ca6"
 # what the collection actor wrote into the replay before the replay kept only what the loss reads
 ACTOR_ONLY_ENTRIES = {"z", "z_loc", "z_scale", "loc", "scale", "action_log_prob"}
 
@@ -61,3 +64,15 @@ def test_an_old_run_folder_resumes_and_trains_on(tmp_path):
     assert length == 400
     assert entries == old_entries - ACTOR_ONLY_ENTRIES  # the old entries are dropped on loading
     load_policy(run_dir / "policy.pt")
+
+
+def test_an_old_sac_run_folder_with_mtc_settings_resumes(tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(OLD_SAC_RUN, run_dir)
+    assert "bound_weight" in (run_dir / "config.yaml").read_text()  # what algo=sac held then
+
+    run_recipe(run_dir, f"resume={run_dir}", "collector.total_frames=400")
+
+    rows = read_metrics(run_dir)
+    assert int(rows[-1]["frames"]) == 400 and float(rows[-1]["updates"]) > float(rows[0]["updates"])
+    assert "bound_weight" in (run_dir / "config.yaml").read_text()  # the run keeps its config

@@ -34,7 +34,7 @@ def test_the_defaults_and_every_algo_validate():
         validate_config(_config(f"algo={algo}", "env=dmc_pixels/finger_spin"))
         with pytest.raises(ValueError, match=f"algo='{algo}' trains a pixel trunk"):
             validate_config(_config(f"algo={algo}"))
-    with pytest.raises(ValueError, match="RPC-Orig"):
+    with pytest.raises(ValueError, match="algo=.rpc_orig. reads states; .* observes pixels"):
         validate_config(_config("algo=rpc_orig", "env=dmc_pixels/finger_spin"))
 
 

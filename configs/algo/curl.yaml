@@ -2,7 +2,7 @@
 # InfoNCE loss between two random shifts of each observation, keys from the trunk's moving average;
 # our shared SAC settings (docs/pixel_baselines.md). The preset fixes history_length = 1.
 defaults:
-  - mtc
+  - sac
   - _self_
 
 name: curl

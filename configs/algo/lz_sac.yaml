@@ -2,7 +2,7 @@
 # 3..49 actions; our shared SAC settings, not the paper's (docs/baselines.md). The preset fixes
 # history_length=50.
 defaults:
-  - mtc
+  - sac
   - _self_
 
 name: lz_sac

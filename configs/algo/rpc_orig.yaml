@@ -5,7 +5,7 @@
 # network or optim differs from it (network=paper, network.latent_dim=30, optim.lr=1e-4, ...), naming
 # each key. The preset fixes history_length = 1.
 defaults:
-  - mtc
+  - sac
   - /network@fixes.network: rpc_orig
   - /optim@fixes.optim: rpc_orig
   - _self_

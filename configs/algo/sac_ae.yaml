@@ -2,7 +2,7 @@
 # deterministic autoencoder; our shared SAC settings (docs/pixel_baselines.md). The preset fixes
 # history_length = 1.
 defaults:
-  - mtc
+  - sac
   - _self_
 
 name: sac_ae

@@ -1,7 +1,7 @@
 # Ablation: SAC on MTC's actor (the stochastic encoder and the policy on its latent), without the
 # total-correlation regulariser; TorchRL's SACLoss.
 defaults:
-  - mtc
+  - sac
   - _self_
 
 name: sac_encoder

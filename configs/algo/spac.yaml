@@ -1,7 +1,7 @@
 # SPAC (Saanum et al., NeurIPS 2023): plain SAC networks, a causal-transformer prior on the last
 # 5..19 actions; our shared SAC settings (docs/baselines.md). The preset fixes history_length=20.
 defaults:
-  - mtc
+  - sac
   - _self_
 
 name: spac

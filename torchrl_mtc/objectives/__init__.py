@@ -4,19 +4,17 @@ from torchrl_mtc.objectives.curl import CURLLoss
 from torchrl_mtc.objectives.lz_sac import LZSACLoss
 from torchrl_mtc.objectives.mtc import MTCLoss, gaussian_log_prob, scale_gradient
 from torchrl_mtc.objectives.presets import (
-    HISTORY_POLICY_PRESETS,
-    LEARNED_ALPHA_PRESETS,
-    PIXEL_AUXILIARY_PRESETS,
     PRESETS,
-    RPC_ORIG_PRESETS,
-    SAC_PRESETS,
-    SEQUENCE_PRIOR_PRESETS,
-    UNREGULARISED_PRESETS,
+    Preset,
     loss_parameter_groups,
     make_loss,
+    preset,
     preset_arguments,
     preset_networks,
     preset_value,
+)
+from torchrl_mtc.objectives.presets import (
+    __getattr__ as __getattr__,  # the former groups of presets, deprecated
 )
 from torchrl_mtc.objectives.rpc import RPCLoss
 from torchrl_mtc.objectives.sac_ae import (
@@ -34,19 +32,13 @@ from torchrl_mtc.objectives.sequence_priors import (
 from torchrl_mtc.objectives.spac import SPACLoss
 
 __all__ = [
-    "HISTORY_POLICY_PRESETS",
-    "LEARNED_ALPHA_PRESETS",
-    "PIXEL_AUXILIARY_PRESETS",
     "PRESETS",
-    "RPC_ORIG_PRESETS",
-    "SAC_PRESETS",
-    "SEQUENCE_PRIOR_PRESETS",
-    "UNREGULARISED_PRESETS",
     "ActionSequenceTransformer",
     "AuxiliaryPixelSACLoss",
     "CURLLoss",
     "LZSACLoss",
     "MTCLoss",
+    "Preset",
     "RPCLoss",
     "SACAEDecoder",
     "SACAELoss",
@@ -57,6 +49,7 @@ __all__ = [
     "loss_parameter_groups",
     "lz4_compression_bonus",
     "make_loss",
+    "preset",
     "preset_arguments",
     "preset_networks",
     "preprocess_pixels",
