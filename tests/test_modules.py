@@ -82,26 +82,21 @@ def test_history_predictor_is_causal():
     assert torch.allclose(scale_at, scale[rows, several], atol=1e-6)
 
 
-def test_action_predictor_sees_only_previous_actions():
-    q_chi = ActionPredictor(LATENT_DIM, ACTION_DIM, lstm_hidden=8, mlp_hidden=(8,))
+@pytest.mark.parametrize(
+    "predictor, first_step_seeing_a_2",
+    [(ActionPredictor, 3), (LatentDynamicsPredictor, 2)],
+    ids=["action predictor sees only previous actions", "dynamics predictor sees the current action"],
+)
+def test_predictor_reads_an_action_from_its_step_on(predictor, first_step_seeing_a_2):
+    q = predictor(LATENT_DIM, ACTION_DIM, lstm_hidden=8, mlp_hidden=(8,))
     z, actions = torch.randn(3, 5, LATENT_DIM), torch.rand(3, 5, ACTION_DIM)
-    loc, _ = q_chi.predict(z, actions)
+    loc, _ = q.predict(z, actions)
     changed = actions.clone()
     changed[:, 2] = -actions[:, 2]
-    loc_changed, _ = q_chi.predict(z, changed)
-    assert torch.allclose(loc[:, :3], loc_changed[:, :3])  # a_3 is predicted without a_3
-    assert not torch.allclose(loc[:, 3], loc_changed[:, 3])
-
-
-def test_dynamics_predictor_sees_current_action():
-    q_eta = LatentDynamicsPredictor(LATENT_DIM, ACTION_DIM, lstm_hidden=8, mlp_hidden=(8,))
-    z, actions = torch.randn(3, 5, LATENT_DIM), torch.rand(3, 5, ACTION_DIM)
-    loc, _ = q_eta.predict(z, actions)
-    changed = actions.clone()
-    changed[:, 2] = -actions[:, 2]
-    loc_changed, _ = q_eta.predict(z, changed)
-    assert torch.allclose(loc[:, :2], loc_changed[:, :2])
-    assert not torch.allclose(loc[:, 2], loc_changed[:, 2])
+    loc_changed, _ = q.predict(z, changed)
+    step = first_step_seeing_a_2
+    assert torch.allclose(loc[:, :step], loc_changed[:, :step])  # q_chi predicts a_2 without a_2
+    assert not torch.allclose(loc[:, step], loc_changed[:, step])
 
 
 def test_predictor_tensordict_forward_and_time_dimension_required():

@@ -19,8 +19,9 @@ from torchrl_mtc.data import (
     shift_images,
 )
 from torchrl_mtc.envs.pixels import PLANET_ACTION_REPEAT, make_dmc_pixel_env
+from torchrl_mtc.modules import make_pixel_mtc_networks
 from torchrl_mtc.modules.encoder import DetachedTrunk
-from torchrl_mtc.modules.pixels import SACAEConvTrunk, conv_output_size, make_pixel_mtc_networks
+from torchrl_mtc.modules.pixels import SACAEConvTrunk, conv_output_size
 from torchrl_mtc.objectives import MTCLoss, loss_parameter_groups
 
 PIXEL_KEYS = ["pixels", ("next", "pixels")]

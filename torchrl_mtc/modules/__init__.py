@@ -6,7 +6,6 @@ from torchrl_mtc.modules.actor_critic import (
     MTCNetworks,
     make_actor,
     make_critic,
-    make_mtc_networks,
     make_policy,
     make_sac_actor,
 )
@@ -22,7 +21,12 @@ from torchrl_mtc.modules.predictors import (
     HistoryGaussianPredictor,
     LatentDynamicsPredictor,
 )
-from torchrl_mtc.modules.spec import NetworkSpec, PixelTrunkSizes
+from torchrl_mtc.modules.spec import (
+    NetworkSpec,
+    PixelTrunkSizes,
+    make_mtc_networks,
+    make_pixel_mtc_networks,
+)
 
 __all__ = [
     "ActionPredictor",
@@ -38,6 +42,7 @@ __all__ = [
     "make_actor",
     "make_critic",
     "make_mtc_networks",
+    "make_pixel_mtc_networks",
     "make_policy",
     "make_sac_actor",
     "observation_history",

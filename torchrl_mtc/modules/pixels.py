@@ -25,12 +25,9 @@ from collections.abc import Sequence
 import torch
 from tensordict.utils import NestedKey
 from torch import nn
-from torchrl.data import TensorSpec
 from torchrl.modules import ValueOperator
 
-from torchrl_mtc.modules._layers import check_positive_int, mlp
-from torchrl_mtc.modules.actor_critic import MTCNetworks, make_mtc_networks
-from torchrl_mtc.modules.encoder import DetachedTrunk
+from torchrl_mtc.modules._layers import check_positive_int, check_positive_ints, mlp
 
 
 def conv_output_size(image_size: int, num_layers: int) -> int:
@@ -87,14 +84,13 @@ class SACAEConvTrunk(nn.Module):
         image_size: int = 84,
     ) -> None:
         super().__init__()
-        for name, value in [
-            ("in_channels", in_channels),
-            ("feature_dim", feature_dim),
-            ("num_layers", num_layers),
-            ("num_filters", num_filters),
-            ("image_size", image_size),
-        ]:
-            check_positive_int(name, value)
+        check_positive_ints(
+            in_channels=in_channels,
+            feature_dim=feature_dim,
+            num_layers=num_layers,
+            num_filters=num_filters,
+            image_size=image_size,
+        )
         self.in_channels = in_channels
         self.feature_dim = feature_dim
         self.image_size = image_size
@@ -188,59 +184,4 @@ def make_pixel_critic(
         _PixelQNetwork(trunk, action_dim, hidden),
         in_keys=[observation_key, action_key],
         out_keys=["state_action_value"],
-    )
-
-
-def make_pixel_mtc_networks(
-    action_spec: TensorSpec,
-    frame_stack: int = 3,
-    latent_dim: int = 50,
-    *,
-    feature_dim: int = 50,
-    image_size: int = 84,
-    num_conv_layers: int = 4,
-    num_filters: int = 32,
-    encoder_hidden: Sequence[int] = (256, 256),
-    actor_hidden: Sequence[int] = (1024, 1024),
-    critic_hidden: Sequence[int] = (1024, 1024),
-    predictor_lstm_hidden: int = 256,
-    predictor_mlp_hidden: Sequence[int] = (256, 256),
-    dynamics_predictor: bool = True,
-    action_predictor: bool = True,
-    observation_key: NestedKey,
-) -> MTCNetworks:
-    """MTC's networks on stacked RGB frames (paper, appendix "Image-based DMC Tasks").
-
-    One :class:`SACAEConvTrunk` over ``3 * frame_stack`` channels is shared: the critic
-    (:func:`make_pixel_critic`) trains it, the encoder reads it through :class:`DetachedTrunk`
-    before its own MLP. The result plugs into ``MTCLoss`` unchanged; build the optimizers from
-    the loss's ``parameter_groups()`` (the critic's group steps the trunk). The trunk is
-    ``networks.trunk``.
-
-    Examples:
-        >>> import torch
-        >>> from tensordict import TensorDict
-        >>> from torchrl.data import Bounded
-        >>> nets = make_pixel_mtc_networks(Bounded(-1.0, 1.0, shape=(2,)), actor_hidden=(32,),
-        ...                                critic_hidden=(32,), observation_key="pixels")
-        >>> td = nets.actor(TensorDict({"pixels": torch.zeros(3, 9, 84, 84, dtype=torch.uint8)}, [3]))
-        >>> td["action"].shape, td["z"].shape
-        (torch.Size([3, 2]), torch.Size([3, 50]))
-    """
-    check_positive_int("frame_stack", frame_stack)
-    trunk = SACAEConvTrunk(3 * frame_stack, feature_dim, num_conv_layers, num_filters, image_size)
-    return make_mtc_networks(
-        None,
-        action_spec,
-        latent_dim=latent_dim,
-        encoder_hidden=encoder_hidden,
-        actor_hidden=actor_hidden,
-        predictor_lstm_hidden=predictor_lstm_hidden,
-        predictor_mlp_hidden=predictor_mlp_hidden,
-        dynamics_predictor=dynamics_predictor,
-        action_predictor=action_predictor,
-        encoder_trunk=DetachedTrunk(trunk),
-        encoder_in_features=feature_dim,
-        observation_key=observation_key,
-        critic=make_pixel_critic(trunk, action_spec.shape[-1], critic_hidden, observation_key=observation_key),
     )

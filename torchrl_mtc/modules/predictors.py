@@ -98,19 +98,24 @@ class HistoryGaussianPredictor(nn.Module):
 
 
 class _HistoryPredictorModule(TensorDictModuleBase):
-    """TensorDict wrapper: reads ``(z, action)`` over ``[*, T]`` and writes per-step predictions."""
+    """TensorDict wrapper: reads ``(z, action)`` over ``[*, T]`` and writes per-step predictions
+    of the latent or, with ``pairs_previous_action``, of the action."""
+
+    #: the prediction's ``(loc, scale)`` entries by default
+    default_out_keys: tuple[str, str]
 
     def __init__(
         self,
         latent_dim: int,
         action_dim: int,
-        output_dim: int,
-        lstm_hidden: int,
-        mlp_hidden: Sequence[int],
-        in_keys: Sequence[NestedKey],
-        out_keys: Sequence[NestedKey],
+        lstm_hidden: int = 256,
+        mlp_hidden: Sequence[int] = (256, 256),
+        *,
+        in_keys: Sequence[NestedKey] = ("z", "action"),
+        out_keys: Sequence[NestedKey] | None = None,
     ) -> None:
         super().__init__()
+        out_keys = self.default_out_keys if out_keys is None else out_keys
         if len(in_keys) != 2 or len(out_keys) != 2:
             raise ValueError(
                 f"in_keys must name (latent, action) and out_keys (loc, scale); got {list(in_keys)} and {list(out_keys)}."
@@ -119,6 +124,7 @@ class _HistoryPredictorModule(TensorDictModuleBase):
         self.out_keys = list(out_keys)
         self.latent_dim = latent_dim
         self.action_dim = action_dim
+        output_dim = action_dim if self.pairs_previous_action else latent_dim
         self.predictor = HistoryGaussianPredictor(
             latent_dim + action_dim, output_dim, lstm_hidden, mlp_hidden
         )
@@ -163,17 +169,7 @@ class LatentDynamicsPredictor(_HistoryPredictorModule):
         torch.Size([4, 8, 30])
     """
 
-    def __init__(
-        self,
-        latent_dim: int,
-        action_dim: int,
-        lstm_hidden: int = 256,
-        mlp_hidden: Sequence[int] = (256, 256),
-        *,
-        in_keys: Sequence[NestedKey] = ("z", "action"),
-        out_keys: Sequence[NestedKey] = ("next_z_pred_loc", "next_z_pred_scale"),
-    ) -> None:
-        super().__init__(latent_dim, action_dim, latent_dim, lstm_hidden, mlp_hidden, in_keys, out_keys)
+    default_out_keys = ("next_z_pred_loc", "next_z_pred_scale")
 
 
 class ActionPredictor(_HistoryPredictorModule):
@@ -192,15 +188,4 @@ class ActionPredictor(_HistoryPredictorModule):
     """
 
     pairs_previous_action = True
-
-    def __init__(
-        self,
-        latent_dim: int,
-        action_dim: int,
-        lstm_hidden: int = 256,
-        mlp_hidden: Sequence[int] = (256, 256),
-        *,
-        in_keys: Sequence[NestedKey] = ("z", "action"),
-        out_keys: Sequence[NestedKey] = ("action_pred_loc", "action_pred_scale"),
-    ) -> None:
-        super().__init__(latent_dim, action_dim, action_dim, lstm_hidden, mlp_hidden, in_keys, out_keys)
+    default_out_keys = ("action_pred_loc", "action_pred_scale")

@@ -23,7 +23,7 @@ from typing import Any
 from tensordict.utils import NestedKey
 from torchrl.data import TensorSpec
 from torchrl.envs import EnvBase
-from torchrl.modules import ProbabilisticActor
+from torchrl.modules import ProbabilisticActor, ValueOperator
 
 from torchrl_mtc.modules._layers import check_positive_int
 from torchrl_mtc.modules.actor_critic import (
@@ -31,11 +31,13 @@ from torchrl_mtc.modules.actor_critic import (
     latent_policy,
     make_actor,
     make_critic,
-    make_mtc_networks,
     make_sac_actor,
 )
 from torchrl_mtc.modules.encoder import DetachedTrunk, GaussianEncoder
 from torchrl_mtc.modules.history import history_key, with_observation_history
+from torchrl_mtc.modules.pixels import SACAEConvTrunk, make_pixel_critic
+from torchrl_mtc.modules.predictors import ActionPredictor, LatentDynamicsPredictor
+from torchrl_mtc.modules.rpc import make_rpc_actor, make_rpc_networks
 
 #: The network families a spec builds (see ``NetworkSpec.architecture``).
 ARCHITECTURES = ("mtc", "sac", "rpc")
@@ -169,11 +171,7 @@ class NetworkSpec:
 
     def build(self, action_spec: TensorSpec) -> MTCNetworks:
         """Encoder, policy, collection actor, critic and the predictors asked for."""
-        if self.architecture == "sac":
-            return self._build_plain_sac(action_spec)
         if self.architecture == "rpc":
-            from torchrl_mtc.modules.rpc import make_rpc_networks
-
             return make_rpc_networks(
                 self.observation_shape[0],
                 action_spec,
@@ -184,34 +182,23 @@ class NetworkSpec:
                 critic_hidden=self.critic_hidden,
                 observation_key=self.observation_key,
             )
-        sizes = {
-            "latent_dim": self.latent_dim,
-            "encoder_hidden": self.encoder_hidden,
-            "actor_hidden": self.actor_hidden,
-            "critic_hidden": self.critic_hidden,
-            "predictor_lstm_hidden": self.predictor_lstm_hidden,
-            "predictor_mlp_hidden": self.predictor_mlp_hidden,
-            "dynamics_predictor": self.dynamics_predictor,
-            "action_predictor": self.action_predictor,
-        }
-        if self.is_pixels:
-            from torchrl_mtc.modules.pixels import make_pixel_mtc_networks
-
-            channels, size, _ = self.observation_shape
-            return make_pixel_mtc_networks(
-                action_spec,
-                channels // 3,
-                image_size=size,
-                **asdict(self.pixel_trunk),
-                **sizes,
-                observation_key=self.observation_key,
-            )
-        return make_mtc_networks(
-            self.observation_shape[0],
-            action_spec,
-            **sizes,
-            observation_key=self.observation_key,
-            policy_history=self.policy_history,
+        trunk, features = self._trunk()
+        action_dim = action_spec.shape[-1]
+        if self.architecture == "sac":
+            actor = self._sac_actor(action_spec, trunk, features)
+            return MTCNetworks(None, actor, actor, self._critic(trunk, features, action_dim), None, None)
+        # the order in which earlier releases drew the weights, so that a seed keeps its networks
+        pixel_critic = None if trunk is None else self._critic(trunk, features, action_dim)
+        encoder, policy, actor = self._mtc_actor(action_spec, trunk, features)
+        critic = pixel_critic or self._critic(trunk, features, action_dim)
+        sizes = (self.latent_dim, action_dim, self.predictor_lstm_hidden, self.predictor_mlp_hidden)
+        return MTCNetworks(
+            encoder=encoder,
+            policy=policy,
+            actor=actor,
+            qvalue=critic,
+            dynamics_predictor=LatentDynamicsPredictor(*sizes) if self.dynamics_predictor else None,
+            action_predictor=ActionPredictor(*sizes) if self.action_predictor else None,
         )
 
     def build_actor(self, action_spec: TensorSpec) -> ProbabilisticActor:
@@ -220,8 +207,6 @@ class NetworkSpec:
         Its ``state_dict`` has the keys of ``build(action_spec).actor``'s.
         """
         if self.architecture == "rpc":
-            from torchrl_mtc.modules.rpc import make_rpc_actor
-
             return make_rpc_actor(
                 self.observation_shape[0],
                 action_spec,
@@ -233,18 +218,12 @@ class NetworkSpec:
         trunk, features = self._trunk()
         if self.architecture == "sac":
             return self._sac_actor(action_spec, trunk, features)
-        encoder = GaussianEncoder(
-            features, self.latent_dim, self.encoder_hidden, in_key=self.observation_key, trunk=trunk
-        )
-        policy = latent_policy(self.latent_dim, action_spec, self.actor_hidden, self.policy_history)
-        return make_actor(encoder, policy, history=self.policy_history)
+        return self._mtc_actor(action_spec, trunk, features)[2]
 
     def _trunk(self) -> tuple[DetachedTrunk | None, int]:
         """A new detached pixel trunk and its feature size, or ``(None, observation size)``."""
         if not self.is_pixels:
             return None, self.observation_shape[0]
-        from torchrl_mtc.modules.pixels import SACAEConvTrunk
-
         channels, size, _ = self.observation_shape
         trunk = SACAEConvTrunk(
             channels,
@@ -254,6 +233,16 @@ class NetworkSpec:
             size,
         )
         return DetachedTrunk(trunk), self.pixel_trunk.feature_dim
+
+    def _mtc_actor(
+        self, action_spec: TensorSpec, trunk: DetachedTrunk | None, features: int
+    ) -> tuple[GaussianEncoder, ProbabilisticActor, ProbabilisticActor]:
+        """MTC's encoder, the policy on its latent, and the actor of both."""
+        encoder = GaussianEncoder(
+            features, self.latent_dim, self.encoder_hidden, in_key=self.observation_key, trunk=trunk
+        )
+        policy = latent_policy(self.latent_dim, action_spec, self.actor_hidden, self.policy_history)
+        return encoder, policy, make_actor(encoder, policy, history=self.policy_history)
 
     def _sac_actor(
         self, action_spec: TensorSpec, trunk: DetachedTrunk | None, features: int
@@ -266,21 +255,11 @@ class NetworkSpec:
             trunk=trunk,
         )
 
-    def _build_plain_sac(self, action_spec: TensorSpec) -> MTCNetworks:
-        trunk, features = self._trunk()
-        actor = self._sac_actor(action_spec, trunk, features)
-        action_dim = action_spec.shape[-1]
+    def _critic(self, trunk: DetachedTrunk | None, features: int, action_dim: int) -> ValueOperator:
+        """Q(s, a) on the current observation: an MLP, or on pixels a head on the shared trunk."""
         if trunk is None:
-            critic = make_critic(
-                features, action_dim, self.critic_hidden, observation_key=self.observation_key
-            )
-        else:
-            from torchrl_mtc.modules.pixels import make_pixel_critic
-
-            critic = make_pixel_critic(
-                trunk.trunk, action_dim, self.critic_hidden, observation_key=self.observation_key
-            )
-        return MTCNetworks(None, actor, actor, critic, None, None)
+            return make_critic(features, action_dim, self.critic_hidden, observation_key=self.observation_key)
+        return make_pixel_critic(trunk.trunk, action_dim, self.critic_hidden, observation_key=self.observation_key)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain numbers, strings, lists and dicts (safe inside ``weights_only`` files)."""
@@ -295,3 +274,65 @@ class NetworkSpec:
             raise ValueError(f"unknown network spec keys {sorted(unknown)}; known: {sorted(cls.__dataclass_fields__)}.")
         return cls(**values)
 
+
+def make_mtc_networks(
+    observation_dim: int,
+    action_spec: TensorSpec,
+    *,
+    observation_key: NestedKey = "observation",
+    **sizes: Any,
+) -> MTCNetworks:
+    r"""MTC's networks on a flat ``observation_key`` entry of ``observation_dim`` features, with the
+    paper's sizes unless ``sizes`` (the size fields of :class:`NetworkSpec`: ``latent_dim``,
+    ``actor_hidden``, ``policy_history``, ``action_predictor``, ...) say otherwise:
+    ``NetworkSpec(observation_key, (observation_dim,), **sizes).build(action_spec)``.
+
+    Examples:
+        >>> from torchrl.data import Bounded
+        >>> spec = Bounded(-1.0, 1.0, shape=(2,))
+        >>> nets = make_mtc_networks(9, spec, actor_hidden=(64, 64), critic_hidden=(64, 64))
+        >>> sorted(k for k, v in vars(nets).items() if v is not None)
+        ['action_predictor', 'actor', 'dynamics_predictor', 'encoder', 'policy', 'qvalue']
+    """
+    return NetworkSpec(observation_key, (observation_dim,), **sizes).build(action_spec)
+
+
+def make_pixel_mtc_networks(
+    action_spec: TensorSpec,
+    frame_stack: int = 3,
+    latent_dim: int = 50,
+    *,
+    image_size: int = 84,
+    feature_dim: int = 50,
+    num_conv_layers: int = 4,
+    num_filters: int = 32,
+    observation_key: NestedKey,
+    **sizes: Any,
+) -> MTCNetworks:
+    """MTC's networks on ``frame_stack`` stacked RGB frames of ``image_size`` (paper, appendix
+    "Image-based DMC Tasks"): :class:`NetworkSpec` on ``[3 * frame_stack, image_size, image_size]``.
+
+    One :class:`~torchrl_mtc.modules.pixels.SACAEConvTrunk` is shared: the critic
+    (:func:`~torchrl_mtc.modules.pixels.make_pixel_critic`) trains it, the encoder reads it
+    through :class:`DetachedTrunk` before its own MLP. The result plugs into ``MTCLoss``
+    unchanged; build the optimizers from the loss's ``parameter_groups()`` (the critic's group
+    steps the trunk). The trunk is ``networks.trunk``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> nets = make_pixel_mtc_networks(Bounded(-1.0, 1.0, shape=(2,)), actor_hidden=(32,),
+        ...                                critic_hidden=(32,), observation_key="pixels")
+        >>> td = nets.actor(TensorDict({"pixels": torch.zeros(3, 9, 84, 84, dtype=torch.uint8)}, [3]))
+        >>> td["action"].shape, td["z"].shape
+        (torch.Size([3, 2]), torch.Size([3, 50]))
+    """
+    check_positive_int("frame_stack", frame_stack)
+    return NetworkSpec(
+        observation_key,
+        (3 * frame_stack, image_size, image_size),
+        latent_dim=latent_dim,
+        pixel_trunk=PixelTrunkSizes(feature_dim, num_conv_layers, num_filters),
+        **sizes,
+    ).build(action_spec)
