@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from tensordict import TensorDict, TensorDictParams
+from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey, unravel_key
 from torch import Tensor, nn
 from torchrl.data import Composite, TensorSpec
@@ -47,6 +48,14 @@ def resolve_target_entropy(
 
 class TwinCriticMixin:
     """The vmapped twin critic of the library's losses built on ``convert_to_functional``."""
+
+    def _set_twin_critic(self, qvalue_network: TensorDictModule, num_qvalue_nets: int) -> None:
+        """Holds ``num_qvalue_nets`` independent copies of the critic's parameters and their
+        targets, evaluated together through one vmapped critic."""
+        self.num_qvalue_nets = num_qvalue_nets
+        self.convert_to_functional(qvalue_network, "qvalue_network", num_qvalue_nets, create_target_params=True)
+        self._make_vmap()
+        self._adopt_critic_output_key()
 
     def _make_vmap(self) -> None:
         """Builds the critic vmapped over its twin parameters (again on ``set_vmap_randomness``)."""

@@ -290,12 +290,7 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
         self.policy = policy
         self.dynamics_predictor = dynamics_predictor
         self.action_predictor = action_predictor if bound_weight > 0 else None
-        self.num_qvalue_nets = num_qvalue_nets
-        self.convert_to_functional(
-            qvalue_network, "qvalue_network", num_qvalue_nets, create_target_params=True
-        )
-        self._make_vmap()
-        self._adopt_critic_output_key()
+        self._set_twin_critic(qvalue_network, num_qvalue_nets)
 
         self.history_length = history_length
         self.trained_positions = trained_positions

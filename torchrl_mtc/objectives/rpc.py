@@ -202,12 +202,7 @@ class RPCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
         self.encoder = encoder
         self.predictor = predictor
         self.policy = policy
-        self.num_qvalue_nets = num_qvalue_nets
-        self.convert_to_functional(
-            qvalue_network, "qvalue_network", num_qvalue_nets, create_target_params=True
-        )
-        self._make_vmap()
-        self._adopt_critic_output_key()
+        self._set_twin_critic(qvalue_network, num_qvalue_nets)
 
         self.kl_constraint = float(kl_constraint)
         self.reward_scale = float(reward_scale)

@@ -28,7 +28,7 @@ from torch import Tensor, nn
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import SACLoss, SoftUpdate
 
-from torchrl_mtc.modules._layers import check_positive_int
+from torchrl_mtc.modules._layers import check_positive_ints
 from torchrl_mtc.modules.pixels import SACAEConvTrunk, conv_output_size
 from torchrl_mtc.objectives._common import AbstractLossMeta
 
@@ -281,14 +281,13 @@ class SACAEDecoder(nn.Module):
         image_size: int = 84,
     ) -> None:
         super().__init__()
-        for name, value in [
-            ("out_channels", out_channels),
-            ("feature_dim", feature_dim),
-            ("num_layers", num_layers),
-            ("num_filters", num_filters),
-            ("image_size", image_size),
-        ]:
-            check_positive_int(name, value)
+        check_positive_ints(
+            out_channels=out_channels,
+            feature_dim=feature_dim,
+            num_layers=num_layers,
+            num_filters=num_filters,
+            image_size=image_size,
+        )
         self.feature_dim = feature_dim
         self.num_filters = num_filters
         self.side = conv_output_size(image_size, num_layers)

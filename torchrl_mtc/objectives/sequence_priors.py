@@ -41,7 +41,12 @@ from torchrl.objectives.utils import (
 )
 
 from torchrl_mtc.data.replay import check_slice_rows
-from torchrl_mtc.modules._layers import check_positive_int, clamped_log_std, mlp
+from torchrl_mtc.modules._layers import (
+    check_positive_int,
+    check_positive_ints,
+    clamped_log_std,
+    mlp,
+)
 from torchrl_mtc.objectives._common import (
     AbstractLossMeta,
     OneStepTargetMixin,
@@ -164,15 +169,14 @@ class ActionSequenceTransformer(nn.Module):
         max_length: int = 20,
         dropout: float = 0.1,
     ) -> None:
-        for name, value in (
-            ("action_dim", action_dim),
-            ("embedding_dim", embedding_dim),
-            ("num_heads", num_heads),
-            ("num_layers", num_layers),
-            ("hidden_dim", hidden_dim),
-            ("max_length", max_length),
-        ):
-            check_positive_int(name, value)
+        check_positive_ints(
+            action_dim=action_dim,
+            embedding_dim=embedding_dim,
+            num_heads=num_heads,
+            num_layers=num_layers,
+            hidden_dim=hidden_dim,
+            max_length=max_length,
+        )
         if embedding_dim % num_heads:
             raise ValueError(
                 f"num_heads={num_heads} must divide embedding_dim={embedding_dim} (the "
@@ -393,16 +397,12 @@ class SequencePriorSACLoss(OneStepTargetMixin, TwinCriticMixin, LossModule, meta
         super().__init__()
         self.history_length = history_length
         self.min_chunk_length = min_chunk_length
-        self.num_qvalue_nets = num_qvalue_nets
         self.loss_function = loss_function
         self.reduction = reduction
         self.fixed_alpha = fixed_alpha
         self.generator = generator
         self.convert_to_functional(actor_network, "actor_network")
-        self.convert_to_functional(
-            qvalue_network, "qvalue_network", num_qvalue_nets, create_target_params=True
-        )
-        self._make_vmap()
+        self._set_twin_critic(qvalue_network, num_qvalue_nets)
 
         device = next(actor_network.parameters()).device
         log_alpha = torch.tensor(math.log(alpha_init), device=device)
