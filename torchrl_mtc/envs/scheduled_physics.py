@@ -237,9 +237,9 @@ class ScheduledMassScaling(ScheduledPhysicsScaling):
     inertias are left unchanged.
 
     Args:
-        schedule: ``"random_walk"`` (``std``, ``bounds``) or ``"sine"`` (``amplitude``,
-            ``period``).
+        schedule: ``"random_walk"`` or ``"sine"``.
         bodies: ``"all"`` or a list of body names.
+        **parameters: the schedule's ``std`` and ``bounds``, or ``amplitude`` and ``period``.
 
     Examples:
         >>> from torchrl.envs import DMControlEnv, TransformedEnv
@@ -260,21 +260,10 @@ class ScheduledMassScaling(ScheduledPhysicsScaling):
         self,
         schedule: str = "random_walk",
         *,
-        std: float | None = None,
-        bounds: Sequence[float] | None = None,
-        amplitude: float | None = None,
-        period: float | None = None,
         bodies: str | Sequence[str] = "all",
+        **parameters: float | Sequence[float] | None,
     ) -> None:
-        super().__init__(
-            "body_mass",
-            schedule,
-            std=std,
-            bounds=bounds,
-            amplitude=amplitude,
-            period=period,
-            elements=bodies,
-        )
+        super().__init__("body_mass", schedule, elements=bodies, **parameters)
 
     _element_label = "bodies"
     _refresh_derived = MassScaling._refresh_derived
@@ -286,9 +275,9 @@ class ScheduledFrictionScaling(ScheduledPhysicsScaling):
     See :class:`ScheduledPhysicsScaling` for the schedules.
 
     Args:
-        schedule: ``"random_walk"`` (``std``, ``bounds``) or ``"sine"`` (``amplitude``,
-            ``period``).
+        schedule: ``"random_walk"`` or ``"sine"``.
         geoms: ``"all"`` or a list of geom names.
+        **parameters: the schedule's ``std`` and ``bounds``, or ``amplitude`` and ``period``.
 
     Examples:
         >>> from torchrl.envs import GymEnv, TransformedEnv
@@ -299,21 +288,10 @@ class ScheduledFrictionScaling(ScheduledPhysicsScaling):
         self,
         schedule: str = "random_walk",
         *,
-        std: float | None = None,
-        bounds: Sequence[float] | None = None,
-        amplitude: float | None = None,
-        period: float | None = None,
         geoms: str | Sequence[str] = "all",
+        **parameters: float | Sequence[float] | None,
     ) -> None:
-        super().__init__(
-            "geom_friction",
-            schedule,
-            std=std,
-            bounds=bounds,
-            amplitude=amplitude,
-            period=period,
-            elements=geoms,
-        )
+        super().__init__("geom_friction", schedule, elements=geoms, **parameters)
 
     _element_label = "geoms"
 
@@ -324,9 +302,9 @@ class ScheduledDampingScaling(ScheduledPhysicsScaling):
     See :class:`ScheduledPhysicsScaling` for the schedules.
 
     Args:
-        schedule: ``"random_walk"`` (``std``, ``bounds``) or ``"sine"`` (``amplitude``,
-            ``period``).
+        schedule: ``"random_walk"`` or ``"sine"``.
         joints: ``"all"`` or a list of joint names.
+        **parameters: the schedule's ``std`` and ``bounds``, or ``amplitude`` and ``period``.
 
     Examples:
         >>> from torchrl.envs import DMControlEnv, TransformedEnv
@@ -337,20 +315,9 @@ class ScheduledDampingScaling(ScheduledPhysicsScaling):
         self,
         schedule: str = "random_walk",
         *,
-        std: float | None = None,
-        bounds: Sequence[float] | None = None,
-        amplitude: float | None = None,
-        period: float | None = None,
         joints: str | Sequence[str] = "all",
+        **parameters: float | Sequence[float] | None,
     ) -> None:
-        super().__init__(
-            "dof_damping",
-            schedule,
-            std=std,
-            bounds=bounds,
-            amplitude=amplitude,
-            period=period,
-            elements=joints,
-        )
+        super().__init__("dof_damping", schedule, elements=joints, **parameters)
 
     _element_label = "joints"
