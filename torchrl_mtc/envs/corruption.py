@@ -6,6 +6,12 @@ lasts ``duration`` values, the one it starts on included; repeated actions count
 whole action. The draws come from the transform's generator, seeded through the env (see
 :class:`~torchrl_mtc.envs._seeding.EnvSeededTransform`), so ``env.set_seed(s)`` fixes
 them on an env with one simulator; the countdowns restart at every reset.
+
+The observation transforms take ``in_keys`` and ``out_keys`` as
+:class:`~torchrl_mtc.envs._stateful.ObservationStateTransform` does, the action transforms
+``action_key`` and ``executed_action_key`` as
+:class:`~torchrl_mtc.envs._stateful.ActionStateTransform` does. A probability outside
+``[0, 1]`` or a duration that is not an integer >= 1 raises a ``ValueError`` naming the value.
 """
 
 from __future__ import annotations
@@ -190,16 +196,9 @@ class DroppedObservations(_ObservationEvents):
     Args:
         probability: the probability ``p`` in ``[0, 1]`` that an entry starts a drop.
         duration: observations a drop lasts (an integer >= 1).
-        in_keys: observation entries to corrupt. Defaults to every floating-point and every
-            ``uint8`` (image) entry of the observation spec before the transform, resolved
-            when it joins the env, except a reward accumulator (``RewardSum``'s
-            ``episode_reward``) and a recorded executed action (an action transform's
-            ``executed_action_key``).
+        in_keys: observation entries to corrupt; by default the floating-point and ``uint8``
+            (image) observations (see the module's description).
         out_keys: where to write the corrupted values. Defaults to ``in_keys`` (in place).
-
-    Raises:
-        ValueError: for a probability outside ``[0, 1]`` or a duration that is not an
-            integer >= 1 (the message names the value).
 
     Examples:
         >>> from torchrl.envs import GymEnv, TransformedEnv
@@ -254,16 +253,9 @@ class StuckObservations(_ObservationEvents):
     Args:
         probability: the probability ``p`` in ``[0, 1]`` that an entry sticks.
         duration: observations a stuck entry holds its value (an integer >= 1).
-        in_keys: observation entries to corrupt. Defaults to every floating-point and every
-            ``uint8`` (image) entry of the observation spec before the transform, resolved
-            when it joins the env, except a reward accumulator (``RewardSum``'s
-            ``episode_reward``) and a recorded executed action (an action transform's
-            ``executed_action_key``).
+        in_keys: observation entries to corrupt; by default the floating-point and ``uint8``
+            (image) observations (see the module's description).
         out_keys: where to write the corrupted values. Defaults to ``in_keys`` (in place).
-
-    Raises:
-        ValueError: for a probability outside ``[0, 1]`` or a duration that is not an
-            integer >= 1 (the message names the value).
 
     Examples:
         >>> from torchrl.envs import GymEnv, TransformedEnv
@@ -292,12 +284,7 @@ class DroppedActions(_ActionEvents):
         probability: the probability ``p`` in ``[0, 1]`` that an entry starts a drop.
         duration: steps a drop lasts (an integer >= 1).
         action_key: the action entry to corrupt.
-        executed_action_key: if given, the action the base env executed at step ``t`` is
-            written to ``("next", executed_action_key)`` (zeros at reset).
-
-    Raises:
-        ValueError: for a probability outside ``[0, 1]`` or a duration that is not an
-            integer >= 1 (the message names the value).
+        executed_action_key: if given, where to record the executed action.
 
     Examples:
         >>> import torch
@@ -341,12 +328,7 @@ class StuckActions(_ActionEvents):
         probability: the probability ``p`` in ``[0, 1]`` that an entry sticks.
         duration: steps a stuck entry holds its value (an integer >= 1).
         action_key: the action entry to corrupt.
-        executed_action_key: if given, the action the base env executed at step ``t`` is
-            written to ``("next", executed_action_key)`` (zeros at reset).
-
-    Raises:
-        ValueError: for a probability outside ``[0, 1]`` or a duration that is not an
-            integer >= 1 (the message names the value).
+        executed_action_key: if given, where to record the executed action.
 
     Examples:
         >>> from torchrl.envs import GymEnv, TransformedEnv
@@ -379,12 +361,7 @@ class RepeatedActions(_ActionEvents):
         probability: the probability ``p`` in ``[0, 1]`` that a fresh action is repeated.
         duration: steps a repetition lasts (an integer >= 1).
         action_key: the action entry to repeat.
-        executed_action_key: if given, the action the base env executed at step ``t`` is
-            written to ``("next", executed_action_key)`` (zeros at reset).
-
-    Raises:
-        ValueError: for a probability outside ``[0, 1]`` or a duration that is not an
-            integer >= 1 (the message names the value).
+        executed_action_key: if given, where to record the executed action.
 
     Examples:
         >>> import torch
