@@ -14,9 +14,10 @@ import pytest  # noqa: E402
 import torch  # noqa: E402
 from tensordict import TensorDict, TensorDictBase  # noqa: E402
 from torchrl.data import Bounded, Composite, Unbounded  # noqa: E402
-from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, Transform, TransformedEnv  # noqa: E402
+from torchrl.envs import ParallelEnv, SerialEnv, Transform, TransformedEnv  # noqa: E402
 from torchrl.envs.utils import check_env_specs, step_mdp  # noqa: E402
 
+from tests._rollouts import ReplayActions, random_actions, replay  # noqa: E402
 from tests.test_evaluation import _recipe, _rows, trained_run  # noqa: E402, F401
 from torchrl_mtc.envs import (  # noqa: E402
     ENV_SUITES,
@@ -63,19 +64,6 @@ def pendulum() -> TransformedEnv:
 FAMILIES = {"dmc": cartpole, "gym": pendulum}
 
 
-class ReplayActions:
-    """A policy replaying fixed actions, so that two rollouts can be compared step by step."""
-
-    def __init__(self, actions: torch.Tensor) -> None:
-        self.actions = actions
-        self.step = 0
-
-    def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
-        tensordict.set("action", self.actions[self.step])
-        self.step += 1
-        return tensordict
-
-
 class InPlaceActions(ReplayActions):
     """Replays fixed actions through one buffer, as the shared memory of ``ParallelEnv`` does."""
 
@@ -87,18 +75,6 @@ class InPlaceActions(ReplayActions):
         self.buffer.copy_(self.actions[self.step])
         self.step += 1
         return tensordict.set("action", self.buffer)
-
-
-def random_actions(env: EnvBase, steps: int, seed: int = 0) -> torch.Tensor:
-    """``steps`` actions uniform in [-1, 1] (inside the bounds of every env here)."""
-    generator = torch.Generator().manual_seed(seed)
-    return torch.rand(steps, *env.action_spec.shape, generator=generator) * 2 - 1
-
-
-def replay(env: EnvBase, seed: int, actions: torch.Tensor) -> TensorDictBase:
-    """Seeds ``env`` and rolls it out with the given actions (until they run out or it ends)."""
-    env.set_seed(seed)
-    return env.rollout(len(actions), ReplayActions(actions.to(env.action_spec.dtype)))
 
 
 def sequence(rollout: TensorDictBase, key: str = "observation") -> torch.Tensor:

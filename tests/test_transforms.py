@@ -24,6 +24,8 @@ from torchrl.envs import (  # noqa: E402
 )
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
+from tests._rollouts import random_actions  # noqa: E402
+from tests._rollouts import replay as replay_actions  # noqa: E402
 from torchrl_mtc.envs import (  # noqa: E402
     ActionNoise,
     ActuatorGearScaling,
@@ -69,25 +71,9 @@ FAMILIES = {
 }
 
 
-class ReplayActions:
-    """A policy replaying fixed actions, so that two rollouts can be compared step by step."""
-
-    def __init__(self, actions: torch.Tensor) -> None:
-        self.actions = actions
-        self.step = 0
-
-    def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
-        tensordict.set("action", self.actions[self.step])
-        self.step += 1
-        return tensordict
-
-
 def replay(env: EnvBase, seed: int, steps: int, action_seed: int = 0) -> TensorDictBase:
     """Seeds ``env`` and rolls it out with a fixed, seeded action sequence."""
-    generator = torch.Generator().manual_seed(action_seed)
-    actions = torch.rand(steps, *env.action_spec.shape, generator=generator) * 2 - 1
-    env.set_seed(seed)
-    return env.rollout(steps, ReplayActions(actions.to(env.action_spec.dtype)))
+    return replay_actions(env, seed, random_actions(env, steps, action_seed))
 
 
 class BodyMassProbe(Transform):
