@@ -64,6 +64,12 @@ def compiled_subtree_mass(model) -> np.ndarray:
     return twin.body_subtreemass
 
 
+def assert_body_masses(model, expected) -> None:
+    """The model's body masses are ``expected`` and its subtree masses are compiled from them."""
+    np.testing.assert_allclose(model.body_mass, expected, rtol=1e-12)
+    np.testing.assert_allclose(model.body_subtreemass, compiled_subtree_mass(model), rtol=1e-12)
+
+
 FAMILIES = {
     "dmc": finger,
     "gym": lambda: make_gym_env("HalfCheetah-v5"),
@@ -242,11 +248,9 @@ def test_stacked_mass_scalings_multiply_and_close_back_to_the_original(reset_bet
     env.append_transform(MassScaling(3.0))
     for _ in range(3):
         env.reset()
-        np.testing.assert_allclose(model.body_mass, original * 6.0, rtol=1e-12)
-        np.testing.assert_allclose(model.body_subtreemass, compiled_subtree_mass(model), rtol=1e-12)
+        assert_body_masses(model, original * 6.0)
     env.close()
-    np.testing.assert_allclose(model.body_mass, original, rtol=1e-12)
-    np.testing.assert_allclose(model.body_subtreemass, compiled_subtree_mass(model), rtol=1e-12)
+    assert_body_masses(model, original)
 
 
 def test_a_per_body_scaling_multiplies_a_global_one():
@@ -256,8 +260,7 @@ def test_a_per_body_scaling_multiplies_a_global_one():
     expected[model.body("torso").id] *= 1.5
     env.append_transform(MassScaling(2.0)).append_transform(MassScaling({"torso": 1.5}))
     env.reset()
-    np.testing.assert_allclose(model.body_mass, expected, rtol=1e-12)
-    np.testing.assert_allclose(model.body_subtreemass, compiled_subtree_mass(model), rtol=1e-12)
+    assert_body_masses(model, expected)
 
 
 def test_changing_or_taking_out_one_stacked_scaling_keeps_the_others():
@@ -274,8 +277,7 @@ def test_changing_or_taking_out_one_stacked_scaling_keeps_the_others():
     env.transform.pop(len(env.transform) - 2).close()
     np.testing.assert_allclose(model.body_mass, original * 3.0, rtol=1e-12)
     env.reset()
-    np.testing.assert_allclose(model.body_mass, original * 3.0, rtol=1e-12)
-    np.testing.assert_allclose(model.body_subtreemass, compiled_subtree_mass(model), rtol=1e-12)
+    assert_body_masses(model, original * 3.0)
     env.close()
     np.testing.assert_allclose(model.body_mass, original, rtol=1e-12)
 
