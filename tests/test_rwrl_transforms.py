@@ -675,24 +675,32 @@ def test_scheduled_scale_cannot_be_assigned():
 # ------------------------------------------------------------------- composition and the factory
 
 
+# Perturbations that act at every step (drifting mass, dropped and delayed observations,
+# repeated and stuck actions), strongly enough to tell two 20-step rollouts apart.
+PER_STEP_PERTURBATIONS = {
+    "mass_drift": 0.05,
+    "obs_dropped": 0.3,
+    "obs_delay": 2,
+    "action_repeated": 1,
+    "action_repeated_probability": 0.5,
+    "action_stuck": 0.2,
+    "executed_action_key": "executed_action",
+}
+
+
 def test_apply_perturbations_orders_the_rwrl_transforms_and_records_next_to_the_env():
     env = apply_perturbations(
         cartpole(),
+        **PER_STEP_PERTURBATIONS,
         obs_noise_std=0.1,
         action_noise_std=0.1,
         mass_scale=[0.5, 1.5],
         distractor_dim=2,
-        mass_drift=0.01,
         damping_drift={"schedule": "sine", "amplitude": 0.3},
-        obs_dropped=0.05,
         obs_dropped_duration=5,
         obs_stuck=0.05,
-        obs_delay=3,
-        action_repeated=1,
-        action_stuck=0.05,
         action_dropped=0.05,
         action_delay=3,
-        executed_action_key="executed_action",
     )
     transforms = list(env.transform)[2:]
     assert [type(t).__name__ for t in transforms] == [
@@ -796,16 +804,7 @@ def test_inside_parallel_env_workers():
 
 
 def perturbed_cartpole() -> TransformedEnv:
-    env = apply_perturbations(
-        cartpole(),
-        mass_drift=0.05,
-        obs_dropped=0.3,
-        obs_delay=2,
-        action_repeated=1,
-        action_repeated_probability=0.5,
-        action_stuck=0.2,
-        executed_action_key="executed_action",
-    )
+    env = apply_perturbations(cartpole(), **PER_STEP_PERTURBATIONS)
     return env.append_transform(ModelProbe("body_mass"))
 
 
