@@ -6,6 +6,7 @@ import pytest
 import torch
 from torchrl.objectives import SoftUpdate
 
+from tests._comparisons import assert_same_losses, assert_same_parameters
 from tests._factories import slice_batch, small_loss
 from tests.test_recipe import check_run_folder, run_recipe
 from torchrl_mtc.training import UpdateStep, make_optimizers
@@ -43,16 +44,9 @@ def test_cuda_graphs_replay_the_eager_update():
     eager_loss = small_loss().cuda()
     graphed_loss = copy.deepcopy(eager_loss)
     eager, graphed = _update(eager_loss), _update(graphed_loss, cudagraphs=True)
-    for seed in range(8):  # past CudaGraphModule's warm-up, so the last calls replay the graph
-        batch = slice_batch(seed=seed).cuda()
-        torch.manual_seed(seed)
-        expected = eager(batch.clone())
-        torch.manual_seed(seed)
-        out = graphed(batch.clone())
-        for key in eager.loss_keys:
-            torch.testing.assert_close(out[key], expected[key], rtol=1e-3, atol=1e-4, msg=key)
-    for (name, a), b in zip(eager_loss.named_parameters(), graphed_loss.parameters(), strict=True):
-        torch.testing.assert_close(a, b, rtol=0, atol=8 * 2e-3, msg=name)
+    # Eight steps, past CudaGraphModule's warm-up, so that the last calls replay the graph.
+    assert_same_losses(eager, graphed, seeds=range(8), rtol=1e-3, atol=1e-4, device="cuda")
+    assert_same_parameters(eager_loss, graphed_loss, atol=8 * 2e-3)
 
 
 @pytest.mark.parametrize("extra", [[], ["precision=bf16", "algo.trained_positions=2"], ["cudagraphs=true"]])

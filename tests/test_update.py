@@ -8,6 +8,7 @@ import torch
 from torchrl.objectives import SoftUpdate
 
 import torchrl_mtc.training.update as update_module
+from tests._comparisons import assert_same_losses, assert_same_parameters
 from tests._factories import slice_batch, small_loss
 from torchrl_mtc.training import UpdateStep, use_compilable_lstms
 
@@ -21,13 +22,7 @@ def test_compilable_lstms_compute_the_same_predictions():
     twin = copy.deepcopy(loss)
     assert use_compilable_lstms(twin) == 2
     assert not any(type(m) is torch.nn.LSTM for m in twin.modules())
-    batch = slice_batch()
-    torch.manual_seed(0)
-    expected = loss(batch.clone())
-    torch.manual_seed(0)
-    out = twin(batch.clone())
-    for key in loss.loss_keys:
-        torch.testing.assert_close(out[key], expected[key], rtol=1e-4, atol=1e-5)
+    assert_same_losses(loss, twin, seeds=[0], rtol=1e-4, atol=1e-5)
 
 
 def test_the_target_moves_every_interval_and_every_group_steps():
@@ -84,15 +79,7 @@ def test_the_compiled_update_matches_the_eager_one(monkeypatch):
     use_compilable_lstms(eager_loss)  # the same arithmetic on both sides
     eager = UpdateStep(eager_loss, _optimizers(eager_loss), SoftUpdate(eager_loss, tau=0.5))
     compiled = UpdateStep(compiled_loss, _optimizers(compiled_loss), SoftUpdate(compiled_loss, tau=0.5), compile=True)
-    for seed in range(3):
-        batch = slice_batch(seed=seed)
-        torch.manual_seed(seed)
-        expected = eager(batch.clone())
-        torch.manual_seed(seed)
-        out = compiled(batch.clone())
-        for key in eager.loss_keys:
-            torch.testing.assert_close(out[key], expected[key], rtol=1e-3, atol=1e-4, msg=key)
+    assert_same_losses(eager, compiled, seeds=range(3), rtol=1e-3, atol=1e-4)
     # Adam moves a parameter by about lr per step whatever the gradient's size, so rounding-level
     # gradient differences near zero show up as up to 2 * lr per step.
-    for (name, a), b in zip(eager_loss.named_parameters(), compiled_loss.parameters(), strict=True):
-        torch.testing.assert_close(a, b, rtol=0, atol=3 * 2e-3, msg=name)
+    assert_same_parameters(eager_loss, compiled_loss, atol=3 * 2e-3)
