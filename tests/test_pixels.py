@@ -367,13 +367,14 @@ class TestPixelReplay:
 
 
 def test_planet_action_repeats():
+    # As the PlaNet benchmark gives them: 8 on cartpole, 2 on finger and walker, 4 on the rest.
+    domains_by_repeat = {
+        8: ["cartpole"],
+        2: ["finger", "walker"],
+        4: ["cheetah", "ball_in_cup", "reacher"],
+    }
     assert PLANET_ACTION_REPEAT == {
-        "cartpole": 8,
-        "finger": 2,
-        "walker": 2,
-        "cheetah": 4,
-        "ball_in_cup": 4,
-        "reacher": 4,
+        domain: repeat for repeat, domains in domains_by_repeat.items() for domain in domains
     }
     assert np.all([1000 % repeat == 0 for repeat in PLANET_ACTION_REPEAT.values()])
 
