@@ -24,6 +24,8 @@ from torchrl.envs import (  # noqa: E402
 )
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
+from tests._rollouts import random_actions  # noqa: E402
+from tests._rollouts import replay as replay_actions  # noqa: E402
 from torchrl_mtc.envs import (  # noqa: E402
     ActionNoise,
     ActuatorGearScaling,
@@ -62,6 +64,12 @@ def compiled_subtree_mass(model) -> np.ndarray:
     return twin.body_subtreemass
 
 
+def assert_body_masses(model, expected) -> None:
+    """The model's body masses are ``expected`` and its subtree masses are compiled from them."""
+    np.testing.assert_allclose(model.body_mass, expected, rtol=1e-12)
+    np.testing.assert_allclose(model.body_subtreemass, compiled_subtree_mass(model), rtol=1e-12)
+
+
 FAMILIES = {
     "dmc": finger,
     "gym": lambda: make_gym_env("HalfCheetah-v5"),
@@ -69,25 +77,9 @@ FAMILIES = {
 }
 
 
-class ReplayActions:
-    """A policy replaying fixed actions, so that two rollouts can be compared step by step."""
-
-    def __init__(self, actions: torch.Tensor) -> None:
-        self.actions = actions
-        self.step = 0
-
-    def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
-        tensordict.set("action", self.actions[self.step])
-        self.step += 1
-        return tensordict
-
-
 def replay(env: EnvBase, seed: int, steps: int, action_seed: int = 0) -> TensorDictBase:
     """Seeds ``env`` and rolls it out with a fixed, seeded action sequence."""
-    generator = torch.Generator().manual_seed(action_seed)
-    actions = torch.rand(steps, *env.action_spec.shape, generator=generator) * 2 - 1
-    env.set_seed(seed)
-    return env.rollout(steps, ReplayActions(actions.to(env.action_spec.dtype)))
+    return replay_actions(env, seed, random_actions(env, steps, action_seed))
 
 
 class BodyMassProbe(Transform):
@@ -256,11 +248,9 @@ def test_stacked_mass_scalings_multiply_and_close_back_to_the_original(reset_bet
     env.append_transform(MassScaling(3.0))
     for _ in range(3):
         env.reset()
-        np.testing.assert_allclose(model.body_mass, original * 6.0, rtol=1e-12)
-        np.testing.assert_allclose(model.body_subtreemass, compiled_subtree_mass(model), rtol=1e-12)
+        assert_body_masses(model, original * 6.0)
     env.close()
-    np.testing.assert_allclose(model.body_mass, original, rtol=1e-12)
-    np.testing.assert_allclose(model.body_subtreemass, compiled_subtree_mass(model), rtol=1e-12)
+    assert_body_masses(model, original)
 
 
 def test_a_per_body_scaling_multiplies_a_global_one():
@@ -270,8 +260,7 @@ def test_a_per_body_scaling_multiplies_a_global_one():
     expected[model.body("torso").id] *= 1.5
     env.append_transform(MassScaling(2.0)).append_transform(MassScaling({"torso": 1.5}))
     env.reset()
-    np.testing.assert_allclose(model.body_mass, expected, rtol=1e-12)
-    np.testing.assert_allclose(model.body_subtreemass, compiled_subtree_mass(model), rtol=1e-12)
+    assert_body_masses(model, expected)
 
 
 def test_changing_or_taking_out_one_stacked_scaling_keeps_the_others():
@@ -288,8 +277,7 @@ def test_changing_or_taking_out_one_stacked_scaling_keeps_the_others():
     env.transform.pop(len(env.transform) - 2).close()
     np.testing.assert_allclose(model.body_mass, original * 3.0, rtol=1e-12)
     env.reset()
-    np.testing.assert_allclose(model.body_mass, original * 3.0, rtol=1e-12)
-    np.testing.assert_allclose(model.body_subtreemass, compiled_subtree_mass(model), rtol=1e-12)
+    assert_body_masses(model, original * 3.0)
     env.close()
     np.testing.assert_allclose(model.body_mass, original, rtol=1e-12)
 
