@@ -26,25 +26,9 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
+from torchrl_mtc import metrics
 from torchrl_mtc.envs import PAPER_SWEEPS
 from torchrl_mtc.evaluation import read_video_frames
-from torchrl_mtc.metrics import (
-    interquartile_mean,
-    mean_confidence_interval,
-    normalise_by_best_mean,
-    normalise_by_largest,
-    performance_profiles,
-    plot_dual_schedules,
-    plot_frame_strips,
-    plot_interval_curves,
-    plot_interval_estimates,
-    plot_learning_curves,
-    plot_normalised_sizes,
-    plot_performance_profiles,
-    plot_robustness_curves,
-    plot_trajectories,
-    results_table_markdown,
-)
 
 #: The paper's column order (Table 1: MTC, RPC, RPC-Orig, LZ-SAC, SPAC, SAC; the pixel table
 #: adds CURL and SAC-AE), then the ablations; other method names follow alphabetically.
@@ -222,7 +206,7 @@ def write_results_table(
         )
         return tasks, {}
     (out / "results_table.md").write_text(
-        results_table_markdown(scores, tasks, confidence=confidence)
+        metrics.results_table_markdown(scores, tasks, confidence=confidence)
     )
     rows = _interval_rows(scores, tasks, confidence, "seeds", len(seeds))
     for row in rows:
@@ -237,7 +221,7 @@ def _interval_rows(
     """One ``task, method, mean, ci, <count_name>`` row per task and method."""
     rows = []
     for method, array in values.items():
-        mean, half_width = mean_confidence_interval(array, confidence=confidence)
+        mean, half_width = metrics.mean_confidence_interval(array, confidence=confidence)
         rows += [
             {"task": task, "method": method, "mean": mean[j], "ci": half_width[j], count_name: count}
             for j, task in enumerate(tasks)
@@ -256,10 +240,10 @@ def write_rliable(
         return
     for task in np.asarray(tasks)[~keep]:
         print(f"IQM leaves out {task}: its best mean return is not positive", file=sys.stderr)
-    normalised = normalise_by_best_mean(
+    normalised = metrics.normalise_by_best_mean(
         {method: array[:, keep] for method, array in scores.items()}
     )
-    estimates = interquartile_mean(normalised, reps=reps)
+    estimates = metrics.interquartile_mean(normalised, reps=reps)
     _write_csv(
         out / "iqm.csv",
         [
@@ -268,11 +252,11 @@ def write_rliable(
         ],
         ("method", "iqm", "lower", "upper"),
     )
-    plot_interval_estimates(estimates, out / "iqm.png")
+    metrics.plot_interval_estimates(estimates, out / "iqm.png")
     top = max(float(array.max()) for array in normalised.values())
     taus = np.linspace(0.0, max(top, 1.0) * 1.05, 81)
-    plot_performance_profiles(
-        performance_profiles(normalised, taus, reps=min(reps, 2_000)),
+    metrics.plot_performance_profiles(
+        metrics.performance_profiles(normalised, taus, reps=min(reps, 2_000)),
         out / "performance_profiles.png",
     )
 
@@ -327,7 +311,7 @@ def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> None:
             )
             for method in methods
         }
-        plot_robustness_curves(
+        metrics.plot_robustness_curves(
             levels,
             scores,
             out / f"robustness_{perturbation}.png",
@@ -336,7 +320,7 @@ def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> None:
             title=f"{len(tasks)} tasks, {len(seeds)} seeds",
         )
         for method, array in scores.items():
-            mean, half_width = mean_confidence_interval(array, confidence=confidence)
+            mean, half_width = metrics.mean_confidence_interval(array, confidence=confidence)
             summary += [
                 {
                     "perturbation": perturbation,
@@ -391,8 +375,8 @@ def write_compressibility(runs: Sequence[Run], out: Path, confidence: float) -> 
                 method: np.stack([values[:count] for values in per_task], axis=1)
                 for method, per_task in pooled.items()
             }
-            normalised = normalise_by_largest(arrays)
-            plot_normalised_sizes(
+            normalised = metrics.normalise_by_largest(arrays)
+            metrics.plot_normalised_sizes(
                 normalised, tasks, out / "compressibility.png", confidence=confidence
             )
             rows = _interval_rows(normalised, tasks, confidence, "trajectories", count)
@@ -410,7 +394,7 @@ def write_predictability(
     and one ``predictability_<task>.png`` per task (NLL against horizon, 90% CI over seeds)."""
     rows = []
     for (task, method, horizon), values in sorted(nll.items()):
-        ci = mean_confidence_interval(values, confidence)[1] if len(values) > 1 else float("nan")
+        ci = metrics.mean_confidence_interval(values, confidence)[1] if len(values) > 1 else float("nan")
         rows.append(
             {"task": task, "method": method, "horizon": horizon, "mean_nll": np.mean(values), "ci": ci,
              "seeds": len(values)}
@@ -424,7 +408,7 @@ def write_predictability(
             print(f"no predictability figure for {task}: it needs 2 seeds at every horizon", file=sys.stderr)
             continue
         curves = {m: np.array([nll[task, m, h][:seeds] for h in horizons]).T for m in methods}
-        plot_interval_curves(
+        metrics.plot_interval_curves(
             horizons, curves, out / f"predictability_{_slug(task)}.png", confidence=confidence,
             xlabel="prediction horizon t (steps)", ylabel="held-out NLL of a_{i+t} given a_i",
             title=f"{task}, {seeds} seeds",
@@ -445,7 +429,7 @@ def write_learning_curves(runs: Sequence[Run], out: Path, confidence: float) -> 
             array = np.array([[r.evaluations[f] for f in frames] for _, r in seeds])
             if len(seeds) > 1:
                 curves[method] = array
-                mean, ci = mean_confidence_interval(array, confidence)
+                mean, ci = metrics.mean_confidence_interval(array, confidence)
             else:
                 mean, ci = array[0], np.full(len(frames), np.nan)
             rows += [
@@ -453,7 +437,7 @@ def write_learning_curves(runs: Sequence[Run], out: Path, confidence: float) -> 
                 for i, f in enumerate(frames)
             ]
         if curves and frames:
-            plot_learning_curves(
+            metrics.plot_learning_curves(
                 frames, curves, out / f"learning_curves_{_slug(task)}.png", confidence=confidence,
                 title=f"{task}: mean and {confidence:.0%} CI over seeds",
             )
@@ -521,8 +505,8 @@ def write_dual(folders: Sequence[Path], out: Path, confidence: float, frames: in
             curves[f"{task} {method}"] = {
                 "frames": frames, "gap": bound - target, "alpha": alpha, "ceiling": ceiling
             }
-            bound_mean, bound_ci = mean_confidence_interval(bound, confidence=confidence)
-            alpha_mean, alpha_ci = mean_confidence_interval(alpha, confidence=confidence)
+            bound_mean, bound_ci = metrics.mean_confidence_interval(bound, confidence=confidence)
+            alpha_mean, alpha_ci = metrics.mean_confidence_interval(alpha, confidence=confidence)
             for index, frame in enumerate(frames):
                 rows.append({
                     "task": task, "method": method, "frames": frame, "updates": int(updates[index]),
@@ -531,7 +515,7 @@ def write_dual(folders: Sequence[Path], out: Path, confidence: float, frames: in
                     "alpha_ceiling": ceiling[index], "target_bound": target, "seeds": len(seeds),
                 })
     _write_csv(out / "dual.csv", rows, list(rows[0]))
-    plot_dual_schedules(curves, out / "dual.png", confidence, title="the total-correlation dual")
+    metrics.plot_dual_schedules(curves, out / "dual.png", confidence, title="the total-correlation dual")
 
 
 def write_paper_comparison(
@@ -589,7 +573,7 @@ def write_episodes(runs: Sequence[Run], out: Path, frame_steps: Sequence[int], t
                 columns = list(rows[0])
                 states[method] = np.array([[float(row[c]) for c in columns if c.startswith("state_")] for row in rows])
                 actions[method] = np.array([[float(row[c]) for c in columns if c.startswith("action_")] for row in rows])
-            plot_trajectories(
+            metrics.plot_trajectories(
                 states, actions, out / f"trajectories_{_slug(task)}.png",
                 state_dims=tuple(range(min(2, min(a.shape[1] for a in states.values())))),
                 action_dims=tuple(range(min(2, min(a.shape[1] for a in actions.values())))),
@@ -597,7 +581,7 @@ def write_episodes(runs: Sequence[Run], out: Path, frame_steps: Sequence[int], t
             )
         filmed = [m for m in methods if (first[m].folder / "episode.mp4").exists()]
         if filmed:
-            plot_frame_strips(
+            metrics.plot_frame_strips(
                 {f"{m} seed {first[m].seed}": read_video_frames(first[m].folder / "episode.mp4", frame_steps)
                  for m in filmed},
                 out / f"frames_{_slug(task)}.png",
