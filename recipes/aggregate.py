@@ -19,11 +19,12 @@ import csv
 import re
 import sys
 from collections import defaultdict
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 from omegaconf import OmegaConf
 
 from torchrl_mtc import metrics
@@ -85,6 +86,18 @@ def _write_csv(path: Path, rows: Sequence[Mapping], columns: Sequence[str]) -> N
         writer.writerows(rows)
 
 
+def _evaluation_rows(runs: Sequence[Run], name: str) -> Iterator[dict[str, str]]:
+    """The rows of the ``name`` CSV (``evaluate.py``) of every run that has one, runs in folder order."""
+    for folder in sorted({r.folder for r in runs}):
+        if (folder / name).exists():
+            yield from _read_csv(folder / name)
+
+
+def _note(message: str) -> None:
+    """Tells on stderr what was left out of the aggregate, or why a result may mislead."""
+    print(message, file=sys.stderr)
+
+
 def run_folders(root: Path) -> list[Path]:
     """Every folder under ``root`` with a ``config.yaml`` and a ``metrics.csv``, evaluated or not."""
     return [path.parent for path in sorted(root.rglob("config.yaml")) if (path.parent / "metrics.csv").exists()]
@@ -109,10 +122,10 @@ def find_runs(root: Path, frames: int | None = None) -> list[Run]:
         if frames is not None:
             evaluated = [row for row in evaluated if int(row["frames"]) <= frames]
             if not evaluated or int(evaluated[-1]["frames"]) != frames:
-                print(f"skipping {folder}: no evaluation at {frames} frames yet", file=sys.stderr)
+                _note(f"skipping {folder}: no evaluation at {frames} frames yet")
                 continue
         if not evaluated:
-            print(f"skipping {folder}: metrics.csv has no evaluation yet", file=sys.stderr)
+            _note(f"skipping {folder}: metrics.csv has no evaluation yet")
             continue
         task = _task_name(config)
         success = evaluated[-1].get("eval_success")
@@ -136,6 +149,14 @@ def _slug(task: str) -> str:
     return re.sub(r"[^A-Za-z0-9]+", "_", task).strip("_")
 
 
+def _by_task(runs: Sequence[Run]) -> dict[str, list[Run]]:
+    """The runs of each task, tasks in alphabetical order."""
+    by_task: dict[str, list[Run]] = defaultdict(list)
+    for r in runs:
+        by_task[r.task].append(r)
+    return dict(sorted(by_task.items()))
+
+
 def _frames_of(runs: Sequence[Run]) -> dict[tuple[str, str], str]:
     """``(task, method) -> frames`` of the final evaluations, ``"a-b"`` where the seeds differ."""
     frames: dict[tuple[str, str], set[int]] = defaultdict(set)
@@ -143,10 +164,9 @@ def _frames_of(runs: Sequence[Run]) -> dict[tuple[str, str], str]:
         frames[r.task, r.method].add(r.frames)
     for (task, method), values in sorted(frames.items()):
         if len(values) > 1:
-            print(
+            _note(
                 f"{task} {method}: the seeds' final evaluations are at different frames "
-                f"{sorted(values)}; their returns are compared anyway",
-                file=sys.stderr,
+                f"{sorted(values)}; their returns are compared anyway"
             )
     return {
         cell: str(min(values)) if len(values) == 1 else f"{min(values)}-{max(values)}"
@@ -163,7 +183,7 @@ def score_grid(cells: Cells) -> tuple[list[str], dict[str, np.ndarray], list[int
     tasks = sorted({task for task, _ in cells})
     complete = [task for task in tasks if all((task, method) in cells for method in methods)]
     for task in set(tasks) - set(complete):
-        print(f"leaving out {task}: not every method in {methods} has runs on it", file=sys.stderr)
+        _note(f"leaving out {task}: not every method in {methods} has runs on it")
     seed_sets = [set(cells[task, method]) for task in complete for method in methods]
     seeds = sorted(set.intersection(*seed_sets)) if seed_sets else []
     arrays = {
@@ -200,33 +220,51 @@ def write_results_table(
         cells[r.task, r.method][r.seed] = [r.final_return]
     tasks, scores, seeds = score_grid(cells)
     if len(seeds) < 2:
-        print(
-            f"no results table: confidence intervals need 2 seeds shared by all runs, got {seeds}",
-            file=sys.stderr,
-        )
+        _note(f"no results table: confidence intervals need 2 seeds shared by all runs, got {seeds}")
         return tasks, {}
     (out / "results_table.md").write_text(
         metrics.results_table_markdown(scores, tasks, confidence=confidence)
     )
-    rows = _interval_rows(scores, tasks, confidence, "seeds", len(seeds))
-    for row in rows:
-        row["frames"] = frames[row["task"], row["method"]]
+    rows = _final_return_rows(scores, tasks, confidence, frames)
     _write_csv(out / "results_table.csv", rows, ("task", "method", "mean", "ci", "seeds", "frames"))
     return tasks, scores
 
 
+def _mean_and_ci(samples: ArrayLike, confidence: float) -> tuple[np.ndarray, np.ndarray]:
+    """The mean over the first axis of ``samples`` and the half-width of its CI (NaN for one sample)."""
+    samples = np.asarray(samples, dtype=np.float64)
+    if len(samples) < 2:
+        return samples.mean(axis=0), np.full(samples.shape[1:], np.nan)
+    return metrics.mean_confidence_interval(samples, confidence=confidence)
+
+
 def _interval_rows(
-    values: Mapping[str, np.ndarray], tasks: Sequence[str], confidence: float, count_name: str, count: int
+    values: Mapping[str, np.ndarray], axis: str, positions: Sequence, confidence: float, **columns
 ) -> list[dict]:
-    """One ``task, method, mean, ci, <count_name>`` row per task and method."""
+    """One ``method, <axis>, mean, ci`` row, with ``columns``, per method and position of ``values``.
+
+    ``values`` maps each method to its samples at ``positions``, ``[samples, len(positions)]``.
+    """
     rows = []
     for method, array in values.items():
-        mean, half_width = metrics.mean_confidence_interval(array, confidence=confidence)
+        mean, half_width = _mean_and_ci(array, confidence)
         rows += [
-            {"task": task, "method": method, "mean": mean[j], "ci": half_width[j], count_name: count}
-            for j, task in enumerate(tasks)
+            {**columns, "method": method, axis: position, "mean": mean[j], "ci": half_width[j]}
+            for j, position in enumerate(positions)
         ]
     return rows
+
+
+def _final_return_rows(
+    scores: Mapping[str, np.ndarray],
+    tasks: Sequence[str],
+    confidence: float,
+    frames: Mapping[tuple[str, str], str],
+) -> list[dict]:
+    """A ``task, method, mean, ci, seeds, frames`` row per task and method of the final returns."""
+    seeds = len(next(iter(scores.values())))
+    rows = _interval_rows(scores, "task", tasks, confidence, seeds=seeds)
+    return [{**row, "frames": frames[row["task"], row["method"]]} for row in rows]
 
 
 def write_rliable(
@@ -236,10 +274,10 @@ def write_rliable(
     best = np.max([array.mean(axis=0) for array in scores.values()], axis=0)
     keep = best > 0
     if not keep.any():
-        print("no IQM: no task has a positive best mean return to normalise by", file=sys.stderr)
+        _note("no IQM: no task has a positive best mean return to normalise by")
         return
     for task in np.asarray(tasks)[~keep]:
-        print(f"IQM leaves out {task}: its best mean return is not positive", file=sys.stderr)
+        _note(f"IQM leaves out {task}: its best mean return is not positive")
     normalised = metrics.normalise_by_best_mean(
         {method: array[:, keep] for method, array in scores.items()}
     )
@@ -267,12 +305,9 @@ def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> None:
     returns: dict[str, dict[float, dict[tuple[str, str], dict[int, list[float]]]]] = defaultdict(
         lambda: defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
     )
-    folders = {r.folder for r in runs}
-    for folder in sorted(folders):
-        if (folder / "robustness.csv").exists():
-            for row in _read_csv(folder / "robustness.csv"):
-                cell = returns[row["perturbation"]][float(row["level"])][row["task"], row["method"]]
-                cell[int(row["seed"])].append(float(row["return"]))
+    for row in _evaluation_rows(runs, "robustness.csv"):
+        cell = returns[row["perturbation"]][float(row["level"])][row["task"], row["method"]]
+        cell[int(row["seed"])].append(float(row["return"]))
     summary = []
     for perturbation, by_level in sorted(returns.items()):
         levels = sorted(by_level)
@@ -280,10 +315,7 @@ def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> None:
         tasks = sorted(set.intersection(*(set(grid[0]) for grid in grids.values())))
         seeds = sorted(set.intersection(*(set(grid[2]) for grid in grids.values())))
         if len(seeds) < 2 or not tasks:
-            print(
-                f"no {perturbation} curves: they need 2 seeds on a common task, got {seeds}",
-                file=sys.stderr,
-            )
+            _note(f"no {perturbation} curves: they need 2 seeds on a common task, got {seeds}")
             continue
         methods = in_paper_order(set.intersection(*(set(grid[1]) for grid in grids.values())))
         curves = {}
@@ -293,17 +325,13 @@ def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> None:
             columns = [grid_tasks.index(task) for task in tasks]
             curves[level] = {method: arrays[method][np.ix_(rows, columns)] for method in methods}
         sweep = PAPER_SWEEPS.get(perturbation)
-        reference = sweep.reference if sweep is not None and sweep.reference in curves else None
-        references = [reference] if reference is not None else levels
+        references = [sweep.reference] if sweep is not None and sweep.reference in curves else levels
         best = np.max(
             [curves[level][method].mean(axis=0) for level in references for method in methods],
             axis=0,
         )
         if np.any(best <= 0):
-            print(
-                f"no {perturbation} curves: a task's best mean return is not positive",
-                file=sys.stderr,
-            )
+            _note(f"no {perturbation} curves: a task's best mean return is not positive")
             continue
         scores = {
             method: np.stack(
@@ -312,92 +340,58 @@ def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> None:
             for method in methods
         }
         metrics.plot_robustness_curves(
-            levels,
-            scores,
-            out / f"robustness_{perturbation}.png",
-            confidence=confidence,
+            levels, scores, out / f"robustness_{perturbation}.png", confidence=confidence,
             xlabel=sweep.label if sweep is not None else perturbation,
             title=f"{len(tasks)} tasks, {len(seeds)} seeds",
         )
-        for method, array in scores.items():
-            mean, half_width = metrics.mean_confidence_interval(array, confidence=confidence)
-            summary += [
-                {
-                    "perturbation": perturbation,
-                    "level": level,
-                    "method": method,
-                    "mean": mean[i],
-                    "ci": half_width[i],
-                    "tasks": len(tasks),
-                    "seeds": len(seeds),
-                }
-                for i, level in enumerate(levels)
-            ]
-    if summary:
-        _write_csv(
-            out / "robustness.csv",
-            summary,
-            ("perturbation", "level", "method", "mean", "ci", "tasks", "seeds"),
+        summary += _interval_rows(
+            scores, "level", levels, confidence, perturbation=perturbation, tasks=len(tasks), seeds=len(seeds)
         )
+    if summary:
+        columns = ("perturbation", "level", "method", "mean", "ci", "tasks", "seeds")
+        _write_csv(out / "robustness.csv", summary, columns)
 
 
 def write_compressibility(runs: Sequence[Run], out: Path, confidence: float) -> None:
     """Compressed trajectory sizes normalised per task by the largest one (Figure 3):
-    ``compressibility.png``/``.csv``; and the action predictability NLLs, ``predictability.csv``."""
+    ``compressibility.png`` and ``compressibility.csv``."""
     sizes: dict[tuple[str, str], dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
-    nll: dict[tuple[str, str, int], list[float]] = defaultdict(list)
-    for folder in sorted({r.folder for r in runs}):
-        if (folder / "compressibility.csv").exists():
-            for row in _read_csv(folder / "compressibility.csv"):
-                sizes[row["task"], row["method"]][int(row["seed"])].append(
-                    float(row["compressed_bytes"])
-                )
-        if (folder / "predictability.csv").exists():
-            for row in _read_csv(folder / "predictability.csv"):
-                nll[row["task"], row["method"], int(row["horizon"])].append(float(row["nll"]))
-    if sizes:
-        tasks, _, seeds = score_grid(sizes)
-        methods = in_paper_order({method for _, method in sizes})
-        pooled = {
-            method: [
-                np.concatenate([sizes[task, method][seed] for seed in seeds]) for task in tasks
-            ]
-            for method in methods
-        }
-        count = min(len(values) for per_task in pooled.values() for values in per_task)
-        if count < 2 or not tasks:
-            print(
-                "no compressibility figure: it needs 2 trajectories per task and method",
-                file=sys.stderr,
-            )
-        else:
-            arrays = {
-                method: np.stack([values[:count] for values in per_task], axis=1)
-                for method, per_task in pooled.items()
-            }
-            normalised = metrics.normalise_by_largest(arrays)
-            metrics.plot_normalised_sizes(
-                normalised, tasks, out / "compressibility.png", confidence=confidence
-            )
-            rows = _interval_rows(normalised, tasks, confidence, "trajectories", count)
-            _write_csv(
-                out / "compressibility.csv", rows, ("task", "method", "mean", "ci", "trajectories")
-            )
-    if nll:
-        write_predictability(nll, out, confidence)
+    for row in _evaluation_rows(runs, "compressibility.csv"):
+        sizes[row["task"], row["method"]][int(row["seed"])].append(float(row["compressed_bytes"]))
+    if not sizes:
+        return
+    tasks, _, seeds = score_grid(sizes)
+    pooled = {
+        method: [np.concatenate([sizes[task, method][seed] for seed in seeds]) for task in tasks]
+        for method in in_paper_order({method for _, method in sizes})
+    }
+    count = min(len(values) for per_task in pooled.values() for values in per_task)
+    if count < 2 or not tasks:
+        _note("no compressibility figure: it needs 2 trajectories per task and method")
+        return
+    arrays = {
+        method: np.stack([values[:count] for values in per_task], axis=1)
+        for method, per_task in pooled.items()
+    }
+    normalised = metrics.normalise_by_largest(arrays)
+    metrics.plot_normalised_sizes(normalised, tasks, out / "compressibility.png", confidence=confidence)
+    rows = _interval_rows(normalised, "task", tasks, confidence, trajectories=count)
+    _write_csv(out / "compressibility.csv", rows, ("task", "method", "mean", "ci", "trajectories"))
 
 
-def write_predictability(
-    nll: Mapping[tuple[str, str, int], Sequence[float]], out: Path, confidence: float
-) -> None:
+def write_predictability(runs: Sequence[Run], out: Path, confidence: float) -> None:
     """Held-out NLL of the t-step action predictors, per seed: ``predictability.csv`` (mean, CI)
     and one ``predictability_<task>.png`` per task (NLL against horizon, 90% CI over seeds)."""
+    nll: dict[tuple[str, str, int], list[float]] = defaultdict(list)
+    for row in _evaluation_rows(runs, "predictability.csv"):
+        nll[row["task"], row["method"], int(row["horizon"])].append(float(row["nll"]))
+    if not nll:
+        return
     rows = []
     for (task, method, horizon), values in sorted(nll.items()):
-        ci = metrics.mean_confidence_interval(values, confidence)[1] if len(values) > 1 else float("nan")
+        mean, ci = _mean_and_ci(values, confidence)
         rows.append(
-            {"task": task, "method": method, "horizon": horizon, "mean_nll": np.mean(values), "ci": ci,
-             "seeds": len(values)}
+            {"task": task, "method": method, "horizon": horizon, "mean_nll": mean, "ci": ci, "seeds": len(values)}
         )
     _write_csv(out / "predictability.csv", rows, ("task", "method", "horizon", "mean_nll", "ci", "seeds"))
     for task in sorted({task for task, _, _ in nll}):
@@ -405,7 +399,7 @@ def write_predictability(
         horizons = sorted({h for t, _, h in nll if t == task})
         seeds = min(len(nll[task, m, h]) for m in methods for h in horizons if (task, m, h) in nll)
         if seeds < 2 or any((task, m, h) not in nll for m in methods for h in horizons):
-            print(f"no predictability figure for {task}: it needs 2 seeds at every horizon", file=sys.stderr)
+            _note(f"no predictability figure for {task}: it needs 2 seeds at every horizon")
             continue
         curves = {m: np.array([nll[task, m, h][:seeds] for h in horizons]).T for m in methods}
         metrics.plot_interval_curves(
@@ -419,30 +413,22 @@ def write_learning_curves(runs: Sequence[Run], out: Path, confidence: float) -> 
     """Evaluation return against frames, mean and 90% CI over seeds: ``learning_curves.csv`` and
     one ``learning_curves_<task>.png`` per task, at the frames every run of the task evaluated."""
     rows = []
-    for task in sorted({r.task for r in runs}):
-        task_runs = [r for r in runs if r.task == task]
+    for task, task_runs in _by_task(runs).items():
         frames = sorted(set.intersection(*(set(r.evaluations) for r in task_runs)))
-        methods = in_paper_order({r.method for r in task_runs})
         curves = {}
-        for method in methods:
+        for method in in_paper_order({r.method for r in task_runs}):
             seeds = sorted((r.seed, r) for r in task_runs if r.method == method)
             array = np.array([[r.evaluations[f] for f in frames] for _, r in seeds])
             if len(seeds) > 1:
                 curves[method] = array
-                mean, ci = metrics.mean_confidence_interval(array, confidence)
-            else:
-                mean, ci = array[0], np.full(len(frames), np.nan)
-            rows += [
-                {"task": task, "method": method, "frames": f, "mean": mean[i], "ci": ci[i], "seeds": len(seeds)}
-                for i, f in enumerate(frames)
-            ]
+            rows += _interval_rows({method: array}, "frames", frames, confidence, task=task, seeds=len(seeds))
         if curves and frames:
             metrics.plot_learning_curves(
                 frames, curves, out / f"learning_curves_{_slug(task)}.png", confidence=confidence,
                 title=f"{task}: mean and {confidence:.0%} CI over seeds",
             )
         else:
-            print(f"no learning curves for {task}: they need a method with 2 seeds", file=sys.stderr)
+            _note(f"no learning curves for {task}: they need a method with 2 seeds")
     _write_csv(out / "learning_curves.csv", rows, ("task", "method", "frames", "mean", "ci", "seeds"))
 
 
@@ -535,21 +521,19 @@ def write_paper_comparison(
     missing = {"task", "method", "mean", "ci", "seeds", "steps"} - set(next(iter(reference.values()), {}))
     if not reference or missing:
         raise ValueError(f"{paper} needs the columns task, method, mean, ci, seeds, steps; missing {sorted(missing)}.")
-    seeds = next(iter(scores.values())).shape[0]
-    rows = _interval_rows(scores, tasks, confidence, "seeds", seeds)
+    rows = _final_return_rows(scores, tasks, confidence, frames)
     lines = [
         "| Task | Method | this run: mean ± CI | frames | seeds | paper: mean ± CI | steps | seeds |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for row in rows:
         theirs = reference.get((row["task"], row["method"]), {})
-        row["frames"] = frames[row["task"], row["method"]]
         for key in ("mean", "ci", "steps", "seeds"):
             row[f"paper_{key}"] = theirs.get(key, "")
         paper_cell = f"{float(theirs['mean']):.0f} ± {float(theirs['ci']):.0f}" if theirs else "-"
         lines.append(
             f"| {row['task']} | {row['method']} | {row['mean']:.1f} ± {row['ci']:.1f} | {row['frames']} | "
-            f"{seeds} | {paper_cell} | {theirs.get('steps', '-')} | {theirs.get('seeds', '-')} |"
+            f"{row['seeds']} | {paper_cell} | {theirs.get('steps', '-')} | {theirs.get('seeds', '-')} |"
         )
     columns = ("task", "method", "mean", "ci", "seeds", "frames", "paper_mean", "paper_ci", "paper_steps", "paper_seeds")
     _write_csv(out / "paper_comparison.csv", rows, columns)
@@ -560,9 +544,9 @@ def write_episodes(runs: Sequence[Run], out: Path, frame_steps: Sequence[int], t
     """Per task, the lowest-seed run of each method side by side (paper, Figure 1):
     ``trajectories_<task>.png`` from their ``trajectory.csv`` and ``frames_<task>.png`` from
     their ``episode.mp4`` at ``frame_steps``."""
-    for task in sorted({r.task for r in runs}):
+    for task, task_runs in _by_task(runs).items():
         first: dict[str, Run] = {}
-        for r in sorted((r for r in runs if r.task == task), key=lambda r: r.seed):
+        for r in sorted(task_runs, key=lambda r: r.seed):
             first.setdefault(r.method, r)
         methods = in_paper_order(first)
         traced = [m for m in methods if (first[m].folder / "trajectory.csv").exists()]
@@ -634,52 +618,39 @@ def aggregate(
     write_learning_curves(runs, out, confidence)
     write_dual(run_folders(root), out, confidence, frames)
     if frames is not None:
-        print(f"at {frames} frames: robustness, compressibility and videos left out", file=sys.stderr)
+        _note(f"at {frames} frames: robustness, compressibility and videos left out")
         return out
     write_robustness(runs, out, confidence)
     write_compressibility(runs, out, confidence)
+    write_predictability(runs, out, confidence)
     write_episodes(runs, out, frame_steps, trajectory_steps)
     return out
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    # Options left out are left out of the namespace too, so that aggregate() gives their defaults.
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0], argument_default=argparse.SUPPRESS)
+    parser.add_argument("root", type=Path, help="a multirun folder (or any folder holding run folders)")
+    parser.add_argument("--out", type=Path, help="output folder (default: <root>/aggregate)")
+    parser.add_argument("--confidence", type=float, help="coverage of the paper's intervals")
+    parser.add_argument("--reps", type=int, help="bootstrap replicates of the IQM intervals")
     parser.add_argument(
-        "root", type=Path, help="a multirun folder (or any folder holding run folders)"
-    )
-    parser.add_argument(
-        "--out", type=Path, default=None, help="output folder (default: <root>/aggregate)"
-    )
-    parser.add_argument(
-        "--confidence", type=float, default=0.9, help="coverage of the paper's intervals"
-    )
-    parser.add_argument(
-        "--reps", type=int, default=50_000, help="bootstrap replicates of the IQM intervals"
-    )
-    parser.add_argument(
-        "--paper", type=Path, default=None,
+        "--paper", type=Path,
         help="a CSV of published scores (task, method, mean, ci, seeds, steps) to set beside these",
     )
     parser.add_argument(
-        "--frame-steps", type=int, nargs="+", default=list(FRAME_STEPS),
-        help="time steps of the episode.mp4 frames shown side by side",
+        "--frame-steps", type=int, nargs="+", help="time steps of the episode.mp4 frames shown side by side"
     )
+    parser.add_argument("--trajectory-steps", type=int, help="steps of trajectory.csv plotted")
     parser.add_argument(
-        "--trajectory-steps", type=int, default=250, help="steps of trajectory.csv plotted"
-    )
-    parser.add_argument(
-        "--frames", type=int, default=None,
+        "--frames", type=int,
         help="compare the runs' training evaluations at this many frames (runs still training)",
     )
     parser.add_argument(
         "--dual-only", action="store_true",
         help="only the dual's files (dual.csv, dual_rates.csv, dual.png) of every run's training log",
     )
-    args = parser.parse_args(argv)
-    out = aggregate(
-        args.root, args.out, args.confidence, args.reps, args.paper, args.frame_steps,
-        args.trajectory_steps, args.frames, args.dual_only,
-    )
+    out = aggregate(**vars(parser.parse_args(argv)))
     print(f"aggregate written to {out}")
     for name in sorted(path.name for path in out.iterdir()):
         print(f"  {name}")
