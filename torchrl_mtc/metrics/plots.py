@@ -49,6 +49,18 @@ def _save(figure, path: str | os.PathLike) -> Path:
     return path
 
 
+def _plot_band(
+    axis, x: ArrayLike, center: ArrayLike, lower: ArrayLike, upper: ArrayLike, **line
+) -> str:
+    """Draws ``center`` against ``x`` and, in its colour, the band from ``lower`` to ``upper``.
+
+    ``line`` are the line's keyword arguments (label, colour, marker); its colour is returned.
+    """
+    (drawn,) = axis.plot(x, center, **line)
+    axis.fill_between(x, lower, upper, color=drawn.get_color(), alpha=0.2)
+    return drawn.get_color()
+
+
 def _check_methods(values: Mapping, name: str) -> None:
     if not values:
         raise ValueError(f"{name} is empty: expected at least one method.")
@@ -153,8 +165,7 @@ def plot_interval_curves(
     figure, (axis,) = _figure(5.0, 3.5)
     for method, array in arrays.items():
         mean, half_width = mean_confidence_interval(array, confidence=confidence)
-        (line,) = axis.plot(x, mean, marker=marker, label=method)
-        axis.fill_between(x, mean - half_width, mean + half_width, color=line.get_color(), alpha=0.2)
+        _plot_band(axis, x, mean, mean - half_width, mean + half_width, marker=marker, label=method)
     axis.set_xlabel(xlabel)
     axis.set_ylabel(ylabel)
     if title is not None:
@@ -206,14 +217,11 @@ def plot_dual_schedules(
                     f"curves[{label!r}][{name!r}] must be [seeds, {frames.size}], got {values.shape}."
                 )
         mean, half = mean_confidence_interval(gap, confidence=confidence)
-        (line,) = gap_axis.plot(frames, mean, label=label)
-        gap_axis.fill_between(frames, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+        color = _plot_band(gap_axis, frames, mean, mean - half, mean + half, label=label)
         mean, half = mean_confidence_interval(log_alpha, confidence=confidence)
-        alpha_axis.plot(frames, 10**mean, color=line.get_color(), label=label)
-        alpha_axis.fill_between(
-            frames, 10 ** (mean - half), 10 ** (mean + half), color=line.get_color(), alpha=0.2
-        )
-        alpha_axis.plot(frames, to_numpy(curve["ceiling"]), color=line.get_color(), linestyle="--")
+        lower, upper = 10 ** (mean - half), 10 ** (mean + half)
+        _plot_band(alpha_axis, frames, 10**mean, lower, upper, color=color, label=label)
+        alpha_axis.plot(frames, to_numpy(curve["ceiling"]), color=color, linestyle="--")
     gap_axis.axhline(0.0, color="black", linestyle=":", label="C = I_p")
     gap_axis.set_ylabel("bound C - I_p (nats)")
     gap_axis.legend(fontsize="small")
@@ -460,10 +468,7 @@ def plot_performance_profiles(
     _check_methods(profiles, "profiles")
     figure, (axis,) = _figure(5.0, 3.5)
     for method, profile in profiles.items():
-        (line,) = axis.plot(profile.taus, profile.fraction, label=method)
-        axis.fill_between(
-            profile.taus, profile.lower, profile.upper, color=line.get_color(), alpha=0.2
-        )
+        _plot_band(axis, profile.taus, profile.fraction, profile.lower, profile.upper, label=method)
     axis.set_xlabel(xlabel)
     axis.set_ylabel(r"fraction of runs with score $> \tau$")
     axis.set_ylim(0.0, 1.02)
