@@ -596,8 +596,8 @@ def aggregate(
     Raises:
         ValueError: when ``root`` holds no run, or ``paper`` lacks a column.
     """
+    out = out or root / "aggregate"
     if dual_only:
-        out = out or root / "aggregate"
         out.mkdir(parents=True, exist_ok=True)
         write_dual(run_folders(root), out, confidence, frames)
         return out
@@ -607,7 +607,6 @@ def aggregate(
         raise ValueError(
             f"{root} holds no training run{evaluated} (a folder with config.yaml and metrics.csv)."
         )
-    out = out or root / "aggregate"
     out.mkdir(parents=True, exist_ok=True)
     final_frames = _frames_of(runs)
     tasks, scores = write_results_table(runs, out, confidence, final_frames)
