@@ -55,15 +55,20 @@ def test_output_keys_and_loss_keys(trained_positions):
             assert not out[key].requires_grad, key
 
 
-def _near_deterministic(networks):
-    """Pins both stds at the floor (exp(-10)) so that sampled actions are the means up to ~1e-4."""
+def _pin_log_stds(networks, raw_log_std: float) -> None:
+    """Sets the encoder's and the policy's raw log-std outputs to ``raw_log_std`` for every input."""
     with torch.no_grad():
         encoder_out = networks.encoder.net[-1]
         encoder_out.weight[networks.encoder.latent_dim :] = 0.0
-        encoder_out.bias[networks.encoder.latent_dim :] = -20.0
+        encoder_out.bias[networks.encoder.latent_dim :] = raw_log_std
         policy_out = networks.policy.module[0].module[0][-1]
         policy_out.weight[ACTION_DIM:] = 0.0
-        policy_out.bias[ACTION_DIM:] = -20.0
+        policy_out.bias[ACTION_DIM:] = raw_log_std
+
+
+def _near_deterministic(networks):
+    """Pins both stds at the floor (exp(-10)) so that sampled actions are the means up to ~1e-4."""
+    _pin_log_stds(networks, -20.0)
 
 
 @pytest.mark.parametrize("trained_positions", TRAINED_POSITIONS)
@@ -263,13 +268,7 @@ def _noiseless(networks):
     """Lowers both std floors to exp(-30) and pins the stds there: samples are the means."""
     networks.encoder.log_std_min = -30.0
     networks.policy.module[0].module[1].log_std_min = -30.0
-    with torch.no_grad():
-        encoder_out = networks.encoder.net[-1]
-        encoder_out.weight[networks.encoder.latent_dim :] = 0.0
-        encoder_out.bias[networks.encoder.latent_dim :] = -40.0
-        policy_out = networks.policy.module[0].module[0][-1]
-        policy_out.weight[ACTION_DIM:] = 0.0
-        policy_out.bias[ACTION_DIM:] = -40.0
+    _pin_log_stds(networks, -40.0)
 
 
 def test_slices_have_history_length_plus_trained_positions_minus_one_steps():

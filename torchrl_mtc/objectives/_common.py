@@ -6,14 +6,18 @@ import abc
 from dataclasses import dataclass
 from typing import Any
 
-from tensordict import TensorDict, TensorDictParams
+import torch
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey, unravel_key
 from torch import Tensor, nn
+from torch.distributions import Distribution
 from torchrl.data import Composite, TensorSpec
 from torchrl.objectives import LossModule
-from torchrl.objectives.utils import ValueEstimators, _vmap_func
+from torchrl.objectives.utils import ValueEstimators, _reduce, _vmap_func
 from torchrl.objectives.value import TD0Estimator, ValueEstimatorBase
+
+from torchrl_mtc.data.replay import check_slice_rows
 
 
 class AbstractLossMeta(type(LossModule), abc.ABCMeta):
@@ -49,6 +53,11 @@ def resolve_target_entropy(
 class TwinCriticMixin:
     """The vmapped twin critic of the library's losses built on ``convert_to_functional``."""
 
+    @property
+    def _critic_observation_keys(self) -> list[NestedKey]:
+        """The critic's inputs other than the action."""
+        return [key for key in self.qvalue_network.in_keys if key != self.tensor_keys.action]
+
     def _set_twin_critic(self, qvalue_network: TensorDictModule, num_qvalue_nets: int) -> None:
         """Holds ``num_qvalue_nets`` independent copies of the critic's parameters and their
         targets, evaluated together through one vmapped critic."""
@@ -79,6 +88,91 @@ class TwinCriticMixin:
                     "its Q-value output 'state_action_value'."
                 )
             self.set_keys(state_action_value=critic_keys[0])
+
+
+@dataclass
+class PolicySamples:
+    r"""The policy's reparameterised samples at :math:`s_t` and :math:`s_{t+1}` of each trained
+    transition, ``[*]`` rows: ``[B]`` (one per row) or ``[B, K]`` (MTC's K per slice).
+
+    Attributes:
+        fresh_action: :math:`\tilde a_t \sim \pi(\cdot \mid s_t)`, ``[*, A]``.
+        fresh_log_prob: :math:`\log\pi(\tilde a_t \mid s_t)`, ``[*]``.
+        next_action: :math:`a' \sim \pi(\cdot \mid s_{t+1})`, ``[*, A]``.
+        next_log_prob: :math:`\log\pi(a' \mid s_{t+1})`, ``[*]``.
+        distribution: the policy at ``[s_t, s_{t+1}]``, batch ``[2, *]``.
+    """
+
+    fresh_action: Tensor
+    fresh_log_prob: Tensor
+    next_action: Tensor
+    next_log_prob: Tensor
+    distribution: Distribution
+
+
+class SliceBatchMixin:
+    """The ``[B, T]`` batches of the slice losses: each row a slice of one trajectory whose last
+    real steps are the ``trained_positions`` (K) transitions it trains.
+
+    A loss defines ``slice_length`` (T), ``trained_positions`` and :meth:`_layout_error`.
+    """
+
+    trained_positions: int = 1
+
+    def _layout_error(self, batch_size: torch.Size) -> str:
+        """The error for a batch of ``batch_size`` that is not ``[B, slice_length]``."""
+        raise NotImplementedError
+
+    def _check_batch(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """The batch as ``[B, T]`` rows of one trajectory each, with every key the loss reads."""
+        if tensordict.batch_dims < 2 or tensordict.batch_size[-1] != self.slice_length:
+            raise ValueError(self._layout_error(tensordict.batch_size))
+        if self.tensor_keys.state_action_value not in self.qvalue_network.out_keys:
+            raise ValueError(
+                f"state_action_value={self.tensor_keys.state_action_value!r} is not written by "
+                f"the critic, whose out_keys are {list(self.qvalue_network.out_keys)}."
+            )
+        present = set(tensordict.keys(True, True))
+        missing = [key for key in self.in_keys if key not in present]
+        if missing:
+            raise ValueError(f"{type(self).__name__} input is missing the keys {missing} (it needs {self.in_keys}).")
+        if tensordict.batch_dims > 2:
+            tensordict = tensordict.reshape(-1, self.slice_length)
+        check_slice_rows(tensordict, traj_key=self.tensor_keys.traj_ids, mask_key=self.tensor_keys.mask)
+        return tensordict
+
+    def _trained_steps(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor | None]:
+        """The steps t each slice trains, ``[B, K]``, and which of them are real.
+
+        Slot k of a row is step ``L - K + k``, L the row's number of real (unmasked) steps, or
+        T without a mask; slots below step 0 are not trained and read step 0. The second
+        output is ``None`` when every slot is trained (no mask).
+        """
+        mask = tensordict.get(self.tensor_keys.mask, None)
+        batch, steps = tensordict.batch_size
+        device = tensordict.get(self.tensor_keys.action).device
+        if mask is None:
+            length = torch.full((batch, 1), steps, dtype=torch.long, device=device)
+        else:
+            if mask.shape != (batch, steps):
+                mask = mask.reshape(batch, steps, -1).all(-1)
+            length = mask.long().sum(-1, keepdim=True)
+        offsets = torch.arange(self.trained_positions, device=device)
+        trained_steps = length - self.trained_positions + offsets
+        trained = None if mask is None else trained_steps >= 0
+        return trained_steps.clamp_min(0), trained
+
+    def trained_mask(self, tensordict: TensorDictBase) -> Tensor:
+        """Which entries of the ``reduction="none"`` output are trained transitions.
+
+        ``[B, K]`` (``[B]`` with K = 1) booleans: slot k of row b is step ``L - K + k`` of the
+        row, with L its number of real steps; it is trained when that step is >= 0. Entries
+        that are not trained are zero in every output key.
+        """
+        steps, trained = self._trained_steps(self._check_batch(tensordict))
+        if trained is None:
+            trained = torch.ones_like(steps, dtype=torch.bool)
+        return trained.squeeze(-1) if self.trained_positions == 1 else trained
 
 
 REDUCTIONS = ("mean", "sum", "none")
@@ -211,6 +305,37 @@ class OneStepTargetMixin:
         if value not in REDUCTIONS:
             raise ValueError(f"reduction must be one of {REDUCTIONS}, got {value!r}.")
         self._reduction = value
+
+    def _reduce_values(
+        self, losses: dict[str, Tensor], diagnostics: dict[str, Tensor], trained: Tensor | None
+    ) -> dict[str, Tensor]:
+        """Per trained transition, zero where not ``trained`` (``None``: all trained), with
+        ``reduction="none"``; else the losses reduced over the trained transitions and the
+        diagnostics' mean over them."""
+        values = {**losses, **diagnostics}
+        if trained is not None:
+            values = {key: torch.where(trained, value, 0.0) for key, value in values.items()}
+        if self.reduction == "none":
+            return values
+        out = {key: _reduce(values[key], self.reduction, mask=trained) for key in losses}
+        out.update({key: _reduce(values[key], "mean", mask=trained) for key in diagnostics})
+        return out
+
+    def _reduce_outputs(
+        self,
+        losses: dict[str, Tensor],
+        diagnostics: dict[str, Tensor],
+        constants: dict[str, Tensor],
+        trained: Tensor | None = None,
+    ) -> TensorDictBase:
+        """The output: :meth:`_reduce_values`, and the ``constants`` (one value per batch),
+        at every entry with ``reduction="none"``."""
+        values = self._reduce_values(losses, diagnostics, trained)
+        if self.reduction == "none":
+            shape = losses["loss_qvalue"].shape
+            values.update({key: value.expand(shape) for key, value in constants.items()})
+            return TensorDict(values, shape)
+        return TensorDict({**values, **constants}, [])
 
     def reset_parameters_recursive(self) -> None:
         """Resets the parameters of every network: the functional critic and its target, as

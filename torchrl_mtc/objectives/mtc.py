@@ -19,14 +19,15 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.sac import compute_rsample_log_prob
-from torchrl.objectives.utils import _reduce, distance_loss, hold_out_net
+from torchrl.objectives.utils import distance_loss, hold_out_net
 
-from torchrl_mtc.data.replay import check_slice_rows
 from torchrl_mtc.modules.encoder import GaussianEncoder
 from torchrl_mtc.modules.history import window_latents
 from torchrl_mtc.modules.predictors import ActionPredictor, LatentDynamicsPredictor
 from torchrl_mtc.objectives._common import (
     OneStepTargetMixin,
+    PolicySamples,
+    SliceBatchMixin,
     SliceLossKeys,
     TwinCriticMixin,
     next_key,
@@ -50,8 +51,9 @@ def scale_gradient(value: Tensor, scale: Tensor) -> Tensor:
 
 
 @dataclass
-class _Samples:
-    r"""What the one encoder call and the one policy call of an update sample.
+class _Samples(PolicySamples):
+    r"""What the one encoder call and the one policy call of an update sample: the policy's
+    samples at the latents of each trained step, ``[B, K]`` rows, and these latents.
 
     ``T`` is the slice length and ``K`` the number of trained steps t of each slice.
 
@@ -59,21 +61,11 @@ class _Samples:
         z_history: :math:`z_{1:T}` of each slice, ``[B, T, dz]``.
         z_next: :math:`z_{t+1}` of each trained step, ``[B, K, dz]``.
         log_f_next: :math:`\log f_\theta(z_{t+1} \mid s_{t+1})`, ``[B, K]``.
-        fresh_action: :math:`\tilde a_t \sim \pi(\cdot \mid z_t)`, ``[B, K, dA]``.
-        fresh_log_prob: :math:`\log \pi(\tilde a_t \mid s_t)`, ``[B, K]``.
-        next_action: :math:`a' \sim \pi(\cdot \mid z_{t+1})`, ``[B, K, dA]``.
-        next_log_prob: :math:`\log \pi(a' \mid s_{t+1})`, ``[B, K]``.
-        distribution: the policy at ``[z_t, z_{t+1}]``, batch ``[2, B, K]``.
     """
 
     z_history: Tensor
     z_next: Tensor
     log_f_next: Tensor
-    fresh_action: Tensor
-    fresh_log_prob: Tensor
-    next_action: Tensor
-    next_log_prob: Tensor
-    distribution: Distribution
 
 
 @dataclass
@@ -99,7 +91,7 @@ class _Bound:
     log_q_chi: Tensor
 
 
-class MTCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
+class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
     r"""The MTC-SAC loss: SAC on the total-correlation regularised reward, with its dual.
 
     For a batch of ``[B, T]`` history slices, ``T = H + K - 1`` with H = ``history_length`` and
@@ -335,10 +327,6 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
     _reads_done = False
 
     @property
-    def _critic_observation_keys(self) -> list[NestedKey]:
-        return [key for key in self.qvalue_network.in_keys if key != self.tensor_keys.action]
-
-    @property
     def _observation_keys(self) -> list[NestedKey]:
         return [*self.encoder.in_keys, *self._critic_observation_keys]
 
@@ -400,18 +388,6 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
         """T = ``history_length + trained_positions - 1``, the time dimension of the input."""
         return self.history_length + self.trained_positions - 1
 
-    def trained_mask(self, tensordict: TensorDictBase) -> Tensor:
-        """Which entries of the ``reduction="none"`` output are trained transitions.
-
-        ``[B, K]`` (``[B]`` with K = 1) booleans: slot k of row b is step ``L - K + k`` of the
-        row, with L its number of real steps; it is trained when that step is >= 0. Entries
-        that are not trained are zero in every output key.
-        """
-        steps, trained = self._trained_steps(self._check_batch(tensordict))
-        if trained is None:
-            trained = torch.ones_like(steps, dtype=torch.bool)
-        return trained.squeeze(-1) if self.trained_positions == 1 else trained
-
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Computes every loss key and diagnostic of a ``[B, T]`` batch of history slices.
@@ -465,75 +441,32 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
         over the trained pairs, the diagnostics are their mean over the trained pairs. The
         ``multipliers`` (one value per batch) are written at every slot.
         """
-        values = {**losses, **diagnostics}
-        if trained is not None:
-            values = {key: torch.where(trained, value, 0.0) for key, value in values.items()}
+        values = self._reduce_values(losses, diagnostics, trained)
         shape = losses["loss_qvalue"].shape
-        values.update({key: value.expand(shape) for key, value in multipliers.items()})
+        per_slot = {key: value.expand(shape) for key, value in multipliers.items()}
         if self.reduction == "none":
+            values.update(per_slot)
             if self.trained_positions == 1:
                 values = {key: value.squeeze(-1) for key, value in values.items()}
             return TensorDict(values, values["loss_qvalue"].shape)
-        out = {key: _reduce(values[key], self.reduction, mask=trained) for key in losses}
-        out.update({key: _reduce(values[key], "mean", mask=trained) for key in diagnostics})
-        out.update({key: values[key].mean() for key in multipliers})
-        q_target = values["q_target"]
-        out["q_target_std"] = (q_target if trained is None else q_target[trained]).std()
-        return TensorDict(out, [])
+        values.update({key: value.mean() for key, value in per_slot.items()})
+        q_target = diagnostics["q_target"]
+        values["q_target_std"] = (q_target if trained is None else q_target[trained]).std()
+        return TensorDict(values, [])
 
-    def _check_batch(self, tensordict: TensorDictBase) -> TensorDictBase:
-        if tensordict.batch_dims < 2:
-            raise ValueError(
+    def _layout_error(self, batch_size: torch.Size) -> str:
+        if len(batch_size) < 2:
+            return (
                 f"MTCLoss takes a [B, T] batch of history slices with T = history_length + "
                 f"trained_positions - 1 = {self.slice_length}; got "
-                f"batch_size={list(tensordict.batch_size)} without a time dimension. Sample "
+                f"batch_size={list(batch_size)} without a time dimension. Sample "
                 "with make_slice_replay_buffer, or view a flat batch with as_slices()."
             )
-        steps = tensordict.batch_size[-1]
-        if steps != self.slice_length:
-            raise ValueError(
-                f"the batch's time dimension is {steps} but history_length={self.history_length} "
-                f"and trained_positions={self.trained_positions} need slices of "
-                f"history_length + trained_positions - 1 = {self.slice_length} steps."
-            )
-        if self.tensor_keys.state_action_value not in self.qvalue_network.out_keys:
-            raise ValueError(
-                f"state_action_value={self.tensor_keys.state_action_value!r} is not written by "
-                f"the critic, whose out_keys are {list(self.qvalue_network.out_keys)}."
-            )
-        present = set(tensordict.keys(True, True))
-        missing = [key for key in self.in_keys if key not in present]
-        if missing:
-            raise ValueError(
-                f"MTCLoss input is missing the keys {missing} (it needs {self.in_keys})."
-            )
-        if tensordict.batch_dims > 2:
-            tensordict = tensordict.reshape(-1, steps)
-        check_slice_rows(
-            tensordict, traj_key=self.tensor_keys.traj_ids, mask_key=self.tensor_keys.mask
+        return (
+            f"the batch's time dimension is {batch_size[-1]} but history_length={self.history_length} "
+            f"and trained_positions={self.trained_positions} need slices of "
+            f"history_length + trained_positions - 1 = {self.slice_length} steps."
         )
-        return tensordict
-
-    def _trained_steps(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor | None]:
-        """The steps t each slice trains, ``[B, K]``, and which of them are real.
-
-        Slot k of a row is step ``L - K + k``, L the row's number of real (unmasked) steps, or
-        T without a mask; slots below step 0 are not trained and read step 0. The second
-        output is ``None`` when every slot is trained (no mask).
-        """
-        mask = tensordict.get(self.tensor_keys.mask, None)
-        batch, steps = tensordict.batch_size
-        device = tensordict.get(self.tensor_keys.action).device
-        if mask is None:
-            length = torch.full((batch, 1), steps, dtype=torch.long, device=device)
-        else:
-            if mask.shape != (batch, steps):
-                mask = mask.reshape(batch, steps, -1).all(-1)
-            length = mask.long().sum(-1, keepdim=True)
-        offsets = torch.arange(self.trained_positions, device=device)
-        trained_steps = length - self.trained_positions + offsets
-        trained = None if mask is None else trained_steps >= 0
-        return trained_steps.clamp_min(0), trained
 
     def _autocast(self) -> AbstractContextManager:
         """The context of every network forward: bfloat16 autocast with ``precision="bf16"``."""

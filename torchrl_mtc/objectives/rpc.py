@@ -22,7 +22,6 @@ from torchrl.modules import ProbabilisticActor
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.sac import compute_rsample_log_prob
 from torchrl.objectives.utils import (
-    _reduce,
     distance_loss,
 )
 
@@ -188,16 +187,9 @@ class RPCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
         num_qvalue_nets: int = 2,
         reduction: str | None = "mean",
     ) -> None:
-        _check_arguments(
-            kl_constraint=kl_constraint,
-            lambda_init=lambda_init,
-            min_lambda=min_lambda,
-            max_lambda=max_lambda,
-            alpha_init=alpha_init,
-            reward_scale=reward_scale,
-            loss_function=loss_function,
-            num_qvalue_nets=num_qvalue_nets,
-        )
+        _check_arguments(kl_constraint=kl_constraint, lambda_init=lambda_init, min_lambda=min_lambda,
+                         max_lambda=max_lambda, alpha_init=alpha_init, reward_scale=reward_scale,
+                         loss_function=loss_function, num_qvalue_nets=num_qvalue_nets)
         super().__init__()
         self.encoder = encoder
         self.predictor = predictor
@@ -222,11 +214,6 @@ class RPCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
         self.register_buffer("target_entropy", torch.tensor(entropy, device=device))
 
     # ------------------------------------------------------------------------------ keys
-    @property
-    def _critic_observation_keys(self) -> list[NestedKey]:
-        """The critic's inputs other than the action."""
-        return [key for key in self.qvalue_network.in_keys if key != self.tensor_keys.action]
-
     @property
     def _observation_keys(self) -> list[NestedKey]:
         return [*self.encoder.in_keys, *self._critic_observation_keys]
@@ -293,7 +280,7 @@ class RPCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
             "loss_lambda": -self.log_lambda * (kl_value - self.kl_constraint),
         }
         diagnostics = {"kl": kl_value, "entropy": -samples.log_prob.detach()}
-        return self._output(losses, diagnostics, {"lambda": kl_lambda, "alpha": alpha})
+        return self._reduce_outputs(losses, diagnostics, {"lambda": kl_lambda, "alpha": alpha})
 
     def _transitions(self, tensordict: TensorDictBase) -> TensorDictBase:
         """The batch as ``[B]`` transitions: a ``[B, 1]`` slice holds one real step, its first."""
@@ -347,12 +334,7 @@ class RPCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
         return values.squeeze(-1)
 
     def _qvalue_loss(
-        self,
-        batch: TensorDictBase,
-        samples: _Samples,
-        kl: Tensor,
-        alpha: Tensor,
-        kl_lambda: Tensor,
+        self, batch: TensorDictBase, samples: _Samples, kl: Tensor, alpha: Tensor, kl_lambda: Tensor
     ) -> Tensor:
         r""":math:`\tfrac12 \sum_i \ell(Q_i(s_t, a_t), y)`, ``[B]``; ``kl`` is detached."""
         shape = batch.batch_size
@@ -377,12 +359,7 @@ class RPCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
         return 0.5 * loss.sum(0)
 
     def _actor_loss(
-        self,
-        batch: TensorDictBase,
-        samples: _Samples,
-        kl: Tensor,
-        alpha: Tensor,
-        kl_lambda: Tensor,
+        self, batch: TensorDictBase, samples: _Samples, kl: Tensor, alpha: Tensor, kl_lambda: Tensor
     ) -> Tensor:
         r""":math:`\alpha \log\pi(\tilde a' \mid s_{t+1}) - \min_i Q_i(s_{t+1}, \tilde a')
         + \lambda\,\mathrm{KL}_t`, ``[B]``, the critic's parameters frozen."""
@@ -390,23 +367,6 @@ class RPCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
             batch.get("next"), samples.actor_action, self.qvalue_network_params.detach()
         )
         return alpha * samples.actor_log_prob - next_q.min(0).values + kl_lambda * kl
-
-    def _output(
-        self,
-        losses: dict[str, Tensor],
-        diagnostics: dict[str, Tensor],
-        multipliers: dict[str, Tensor],
-    ) -> TensorDictBase:
-        """``[B]`` values with ``reduction="none"``; else the reduced losses, mean diagnostics."""
-        if self.reduction == "none":
-            shape = losses["loss_qvalue"].shape
-            values = {**losses, **diagnostics}
-            values.update({key: value.expand(shape) for key, value in multipliers.items()})
-            return TensorDict(values, shape)
-        out = {key: _reduce(value, self.reduction) for key, value in losses.items()}
-        out.update({key: value.mean() for key, value in diagnostics.items()})
-        out.update(multipliers)
-        return TensorDict(out, [])
 
 
 def _check_arguments(

@@ -281,13 +281,8 @@ class SACAEDecoder(nn.Module):
         image_size: int = 84,
     ) -> None:
         super().__init__()
-        check_positive_ints(
-            out_channels=out_channels,
-            feature_dim=feature_dim,
-            num_layers=num_layers,
-            num_filters=num_filters,
-            image_size=image_size,
-        )
+        check_positive_ints(out_channels=out_channels, feature_dim=feature_dim, num_layers=num_layers,
+                            num_filters=num_filters, image_size=image_size)
         self.feature_dim = feature_dim
         self.num_filters = num_filters
         self.side = conv_output_size(image_size, num_layers)

@@ -25,22 +25,19 @@ from dataclasses import dataclass, field
 import lz4.frame
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict import TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModule, dispatch
 from tensordict.utils import NestedKey, unravel_key
 from torch import Tensor, nn
-from torch.distributions import Distribution
 from torchrl.data import TensorSpec
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.sac import compute_rsample_log_prob
 from torchrl.objectives.utils import (
-    _reduce,
     distance_loss,
 )
 
-from torchrl_mtc.data.replay import check_slice_rows
 from torchrl_mtc.modules._layers import (
     check_positive_int,
     check_positive_ints,
@@ -50,6 +47,8 @@ from torchrl_mtc.modules._layers import (
 from torchrl_mtc.objectives._common import (
     AbstractLossMeta,
     OneStepTargetMixin,
+    PolicySamples,
+    SliceBatchMixin,
     SliceLossKeys,
     TwinCriticMixin,
     next_key,
@@ -169,14 +168,8 @@ class ActionSequenceTransformer(nn.Module):
         max_length: int = 20,
         dropout: float = 0.1,
     ) -> None:
-        check_positive_ints(
-            action_dim=action_dim,
-            embedding_dim=embedding_dim,
-            num_heads=num_heads,
-            num_layers=num_layers,
-            hidden_dim=hidden_dim,
-            max_length=max_length,
-        )
+        check_positive_ints(action_dim=action_dim, embedding_dim=embedding_dim, num_heads=num_heads,
+                            num_layers=num_layers, hidden_dim=hidden_dim, max_length=max_length)
         if embedding_dim % num_heads:
             raise ValueError(
                 f"num_heads={num_heads} must divide embedding_dim={embedding_dim} (the "
@@ -252,25 +245,6 @@ def _sinusoidal_positions(length: int, width: int) -> Tensor:
 
 # ------------------------------------------------------------------------------ the loss
 @dataclass
-class PolicySamples:
-    r"""The policy's reparameterised samples at :math:`s_t` and :math:`s_{t+1}`, ``[B]`` rows.
-
-    Attributes:
-        fresh_action: :math:`\tilde a_t \sim \pi(\cdot \mid s_t)`, ``[B, A]``.
-        fresh_log_prob: :math:`\log\pi(\tilde a_t \mid s_t)`, ``[B]``.
-        next_action: :math:`a' \sim \pi(\cdot \mid s_{t+1})`, ``[B, A]``.
-        next_log_prob: :math:`\log\pi(a' \mid s_{t+1})`, ``[B]``.
-        distribution: the policy at ``[s_t, s_{t+1}]``, batch ``[2, B]``.
-    """
-
-    fresh_action: Tensor
-    fresh_log_prob: Tensor
-    next_action: Tensor
-    next_log_prob: Tensor
-    distribution: Distribution
-
-
-@dataclass
 class PriorScores:
     r"""A sequence prior's score :math:`r` of the two sampled actions, and its own losses.
 
@@ -288,7 +262,9 @@ class PriorScores:
     diagnostics: dict[str, Tensor] = field(default_factory=dict)
 
 
-class SequencePriorSACLoss(OneStepTargetMixin, TwinCriticMixin, LossModule, metaclass=AbstractLossMeta):
+class SequencePriorSACLoss(
+    OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule, metaclass=AbstractLossMeta
+):
     r"""SAC on ``[B, H]`` history slices, with a sequence prior in place of the entropy term.
 
     Each row of the batch trains one transition, its last real step t (the last ``True`` of
@@ -454,10 +430,10 @@ class SequencePriorSACLoss(OneStepTargetMixin, TwinCriticMixin, LossModule, meta
         return {}
 
     # ------------------------------------------------------------ the loss
-    def trained_mask(self, tensordict: TensorDictBase) -> Tensor:
-        """``[B]`` booleans: the rows with a real step, those ``reduction="none"`` fills."""
-        steps, trained = self._trained_steps(self._check_batch(tensordict))
-        return torch.ones_like(steps, dtype=torch.bool) if trained is None else trained
+    @property
+    def slice_length(self) -> int:
+        """T = H: each slice trains its last real step."""
+        return self.history_length
 
     def draw_chunk_length(self) -> int:
         """C, uniform in ``[min_chunk_length, history_length)``, from ``generator``."""
@@ -475,6 +451,7 @@ class SequencePriorSACLoss(OneStepTargetMixin, TwinCriticMixin, LossModule, meta
         """The loss keys and diagnostics of a ``[B, H]`` batch of history slices."""
         tensordict = self._check_batch(tensordict)
         steps, trained = self._trained_steps(tensordict)
+        steps, trained = steps.squeeze(-1), None if trained is None else trained.squeeze(-1)
         transition = tensordict[torch.arange(steps.shape[0], device=steps.device), steps]
         chunk_length = self.draw_chunk_length()
         chunk, lengths = _action_chunks(
@@ -569,57 +546,12 @@ class SequencePriorSACLoss(OneStepTargetMixin, TwinCriticMixin, LossModule, meta
         )
         return alpha * (samples.fresh_log_prob - prior.fresh_score) - q_value.min(0).values
 
-    def _reduce_outputs(
-        self,
-        losses: dict[str, Tensor],
-        diagnostics: dict[str, Tensor],
-        constants: dict[str, Tensor],
-        trained: Tensor | None,
-    ) -> TensorDictBase:
-        """``[B]`` values (zero where not ``trained``) or their reduction over the trained rows."""
-        values = {**losses, **diagnostics}
-        if trained is not None:
-            values = {key: torch.where(trained, value, 0.0) for key, value in values.items()}
-        if self.reduction == "none":
-            shape = losses["loss_qvalue"].shape
-            values.update({key: value.expand(shape) for key, value in constants.items()})
-            return TensorDict(values, shape)
-        out = {key: _reduce(values[key], self.reduction, mask=trained) for key in losses}
-        out.update({key: _reduce(values[key], "mean", mask=trained) for key in diagnostics})
-        out.update(constants)
-        return TensorDict(out, [])
-
-    def _check_batch(self, tensordict: TensorDictBase) -> TensorDictBase:
-        name = type(self).__name__
-        if tensordict.batch_dims < 2 or tensordict.batch_size[-1] != self.history_length:
-            raise ValueError(
-                f"{name} takes a [B, H] batch of history slices with H = history_length = "
-                f"{self.history_length}; got batch_size={list(tensordict.batch_size)}. Sample "
-                "with make_slice_replay_buffer(capacity, slice_length=history_length, num_slices)."
-            )
-        present = set(tensordict.keys(True, True))
-        missing = [key for key in self.in_keys if key not in present]
-        if missing:
-            raise ValueError(
-                f"{name} input is missing the keys {missing} (it needs {self.in_keys})."
-            )
-        if tensordict.batch_dims > 2:
-            tensordict = tensordict.reshape(-1, self.history_length)
-        check_slice_rows(tensordict, traj_key=self.tensor_keys.traj_ids, mask_key=self.tensor_keys.mask)
-        return tensordict
-
-    def _trained_steps(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor | None]:
-        """The last real step t of each row, ``[B]``, and which rows have one (``None``: all)."""
-        batch, steps = tensordict.batch_size
-        device = tensordict.get(self.tensor_keys.action).device
-        mask = tensordict.get(self.tensor_keys.mask, None)
-        if mask is None:
-            return torch.full((batch,), steps - 1, dtype=torch.long, device=device), None
-        if mask.shape != (batch, steps):
-            mask = mask.reshape(batch, steps, -1).all(-1)
-        real = mask.long().sum(-1)
-        return (real - 1).clamp_min(0), real > 0
-
+    def _layout_error(self, batch_size: torch.Size) -> str:
+        return (
+            f"{type(self).__name__} takes a [B, H] batch of history slices with H = history_length = "
+            f"{self.history_length}; got batch_size={list(batch_size)}. Sample "
+            "with make_slice_replay_buffer(capacity, slice_length=history_length, num_slices)."
+        )
 
 def _action_chunks(actions: Tensor, steps: Tensor, chunk_length: int) -> tuple[Tensor, Tensor]:
     """The last ``chunk_length`` stored actions up to step ``steps[b]`` of each row.
