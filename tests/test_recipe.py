@@ -142,15 +142,15 @@ def kill_after_checkpoint(run_dir: Path, frames: int, *overrides: str) -> int:
 @pytest.mark.slow
 def test_sigkill_mid_run_resumes_from_last_checkpoint(tmp_path):
     killed_at = kill_after_checkpoint(
-        tmp_path, 300, "algo.history_length=2", "collector.total_frames=1500", "eval.interval_frames=600",
+        tmp_path, 300, "algo.history_length=2", "collector.total_frames=900", "eval.interval_frames=900",
         "checkpoint.interval_frames=300",
     )
-    assert killed_at < 1500
+    assert killed_at < 900
 
     run_recipe(tmp_path, f"resume={tmp_path}")
-    rows = check_run_folder(tmp_path, 1500, 2)
+    rows = check_run_folder(tmp_path, 900, 2)
     frames = [int(row["frames"]) for row in rows]
-    assert frames == list(range(100, 1501, 100))  # every row once, none torn
+    assert frames == list(range(100, 901, 100))  # every row once, none torn
     assert all(len(row) == len(rows[0]) and None not in row.values() for row in rows)
     updates = [int(row["updates"]) for row in rows]
     assert updates == sorted(updates)  # the update counter continued

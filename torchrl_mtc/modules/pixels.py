@@ -84,13 +84,8 @@ class SACAEConvTrunk(nn.Module):
         image_size: int = 84,
     ) -> None:
         super().__init__()
-        check_positive_ints(
-            in_channels=in_channels,
-            feature_dim=feature_dim,
-            num_layers=num_layers,
-            num_filters=num_filters,
-            image_size=image_size,
-        )
+        check_positive_ints(in_channels=in_channels, feature_dim=feature_dim, num_layers=num_layers,
+                            num_filters=num_filters, image_size=image_size)
         self.in_channels = in_channels
         self.feature_dim = feature_dim
         self.image_size = image_size
