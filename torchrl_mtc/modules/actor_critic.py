@@ -37,7 +37,8 @@ class BoundedNormalParams(nn.Module):
         return loc, bounded_log_std(raw_log_std, self.log_std_min, self.log_std_max).exp()
 
 
-def _action_bounds(action_spec: TensorSpec) -> tuple[torch.Tensor, torch.Tensor]:
+def action_bounds(action_spec: TensorSpec) -> tuple[torch.Tensor, torch.Tensor]:
+    """The low and high bounds of a bounded continuous action spec."""
     space = getattr(action_spec, "space", None)
     if space is None or not hasattr(space, "low"):
         raise TypeError(
@@ -60,14 +61,14 @@ def make_policy(
     the spec's bounds. Writes ``action`` and ``action_log_prob``.
     """
     check_positive_int("latent_dim", latent_dim)
-    _action_bounds(action_spec)
+    action_bounds(action_spec)
     action_dim = action_spec.shape[-1]
     head = TensorDictModule(
         nn.Sequential(mlp(latent_dim, 2 * action_dim, hidden), BoundedNormalParams()),
         in_keys=[z_key],
         out_keys=["loc", "scale"],
     )
-    return _tanh_gaussian_actor(head, action_spec, action_key)
+    return tanh_gaussian_actor(head, action_spec, action_key)
 
 
 def latent_policy(
@@ -81,10 +82,12 @@ def latent_policy(
     return make_policy(history * latent_dim, action_spec, hidden, z_key=LATENT_HISTORY_KEY)
 
 
-def _tanh_gaussian_actor(
+def tanh_gaussian_actor(
     params_module: TensorDictModuleBase, action_spec: TensorSpec, action_key: NestedKey
 ) -> ProbabilisticActor:
-    low, high = _action_bounds(action_spec)
+    """A tanh-squashed Gaussian on ``params_module``'s ``loc`` and ``scale``, within the spec's
+    bounds, writing ``action_key`` and ``action_log_prob``."""
+    low, high = action_bounds(action_spec)
     return ProbabilisticActor(
         params_module,
         in_keys=["loc", "scale"],
@@ -114,7 +117,7 @@ def make_actor(
     action_key = policy.dist_sample_keys[0]
     if history > 1:
         encoder = HistoryEncoder(encoder, history, out_key=policy.in_keys[0])
-    return _tanh_gaussian_actor(TensorDictSequential(encoder, head), policy.spec[action_key], action_key)
+    return tanh_gaussian_actor(TensorDictSequential(encoder, head), policy.spec[action_key], action_key)
 
 
 def make_sac_actor(
@@ -149,7 +152,7 @@ def make_sac_actor(
         in_keys=["features"],
         out_keys=["loc", "scale"],
     )
-    return _tanh_gaussian_actor(TensorDictSequential(features, head), action_spec, action_key)
+    return tanh_gaussian_actor(TensorDictSequential(features, head), action_spec, action_key)
 
 
 def make_critic(

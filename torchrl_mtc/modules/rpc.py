@@ -22,10 +22,15 @@ from torch import Tensor, nn
 from torch.nn import functional as F
 from torchrl.data import TensorSpec
 from torchrl.envs.utils import ExplorationType
-from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.modules import ProbabilisticActor, ValueOperator
 
 from torchrl_mtc.modules._layers import check_positive_int, mlp
-from torchrl_mtc.modules.actor_critic import make_actor, make_critic
+from torchrl_mtc.modules.actor_critic import (
+    action_bounds,
+    make_actor,
+    make_critic,
+    tanh_gaussian_actor,
+)
 from torchrl_mtc.modules.encoder import GaussianEncoder
 
 __all__ = [
@@ -281,27 +286,13 @@ def make_rpc_policy(
         torch.Size([4, 2])
     """
     check_positive_int("latent_dim", latent_dim)
-    space = getattr(action_spec, "space", None)
-    if space is None or not hasattr(space, "low"):
-        raise TypeError(
-            "the action spec must be a bounded continuous spec (e.g. Bounded), got "
-            f"{type(action_spec).__name__}."
-        )
+    action_bounds(action_spec)
     head = TensorDictModule(
         nn.Sequential(mlp(latent_dim, 2 * action_spec.shape[-1], hidden), _LocExpScale()),
         in_keys=[z_key],
         out_keys=["loc", "scale"],
     )
-    return ProbabilisticActor(
-        head,
-        in_keys=["loc", "scale"],
-        out_keys=[action_key],
-        spec=action_spec,
-        distribution_class=TanhNormal,
-        distribution_kwargs={"low": space.low, "high": space.high},
-        return_log_prob=True,
-        log_prob_key="action_log_prob",
-    )
+    return tanh_gaussian_actor(head, action_spec, action_key)
 
 
 @dataclass
