@@ -137,6 +137,27 @@ def test_rpc_preset_is_one_step_without_action_predictor():
         loss(slice_batch(steps=4))
 
 
+def _backpropagate_every_loss(loss, batch, seed: int):
+    """The outputs on a copy of ``batch`` (sampled after ``manual_seed(seed)``), the sum of
+    every loss key backpropagated into fresh gradients."""
+    torch.manual_seed(seed)
+    out = loss(batch.clone())
+    for p in loss.parameters():
+        p.grad = None
+    sum(out[key] for key in LOSS_KEYS).backward()
+    return out
+
+
+def _assert_same_outputs(loss, other, batch) -> None:
+    """``loss`` and ``other`` write the same outputs, bit for bit, on a copy of ``batch`` each."""
+    torch.manual_seed(0)
+    expected = loss(batch.clone())
+    torch.manual_seed(0)
+    got = other(batch.clone())
+    for key in expected.keys():
+        assert torch.equal(expected[key], got[key]), key
+
+
 def _loss_groups_and_outputs(trained_positions: int, fused: bool):
     """A loss with both bounds weighted, its parameter groups (as ids) and its outputs."""
     networks = small_networks()
@@ -178,11 +199,7 @@ def test_fused_and_unfused_passes_have_the_same_total_gradient(bound_weight, tra
 
     def total_gradient(fused):
         loss.fused_predictor_pass = fused
-        torch.manual_seed(7)
-        out = loss(batch.clone())
-        for p in loss.parameters():
-            p.grad = None
-        sum(out[key] for key in LOSS_KEYS).backward()
+        out = _backpropagate_every_loss(loss, batch, seed=7)
         return out, [p.grad.clone() for p in loss.parameters()]
 
     out_fused, fused = total_gradient(True)
@@ -380,11 +397,7 @@ def test_bf16_precision_stays_close_to_fp32(trained_positions):
 
     def run(precision):
         loss.precision = precision
-        torch.manual_seed(0)
-        out = loss(batch.clone())
-        for p in loss.parameters():
-            p.grad = None
-        sum(out[key] for key in LOSS_KEYS).backward()
+        out = _backpropagate_every_loss(loss, batch, seed=0)
         return out, {key: [p.grad for p in params] for key, params in groups.items()}
 
     full, full_grads = run("fp32")
@@ -481,13 +494,7 @@ def test_state_dict_round_trip_reproduces_outputs():
     state = copy.deepcopy(loss.state_dict())
     restored = small_loss(small_networks(seed=99), alpha_init=0.7)
     restored.load_state_dict(state)
-    batch = slice_batch(seed=5)
-    torch.manual_seed(0)
-    expected = loss(batch.clone())
-    torch.manual_seed(0)
-    got = restored(batch.clone())
-    for key in expected.keys():
-        assert torch.equal(expected[key], got[key]), key
+    _assert_same_outputs(loss, restored, slice_batch(seed=5))
 
 
 def test_to_device_and_dtype():
@@ -657,13 +664,7 @@ def test_state_dict_names_the_tc_multiplier_log_tc_alpha_and_loads_legacy_log_al
     restored = small_loss(small_networks(seed=99), alpha_init=0.7)
     restored.load_state_dict(legacy)
     assert torch.equal(restored.log_tc_alpha, loss.log_tc_alpha)
-    batch = slice_batch(seed=5)
-    torch.manual_seed(0)
-    expected = loss(batch.clone())
-    torch.manual_seed(0)
-    got = restored(batch.clone())
-    for key in expected.keys():
-        assert torch.equal(expected[key], got[key]), key
+    _assert_same_outputs(loss, restored, slice_batch(seed=5))
 
     # the same inside a larger module, whose keys carry a prefix
     parent = nn.ModuleDict({"loss": small_loss(alpha_init=0.7)})

@@ -263,20 +263,11 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
         stored_action_bound: bool = False,
         precision: str = "fp32",
     ) -> None:
-        _check_arguments(
-            history_length=history_length,
-            trained_positions=trained_positions,
-            policy_history=policy_history,
-            bound_weight=bound_weight,
-            alpha_init=alpha_init,
-            fixed_alpha=fixed_alpha,
-            entropy_init=entropy_init,
-            loss_function=loss_function,
-            num_qvalue_nets=num_qvalue_nets,
-            precision=precision,
-            dynamics_predictor=dynamics_predictor,
-            action_predictor=action_predictor,
-        )
+        _check_arguments(history_length=history_length, trained_positions=trained_positions,
+                         policy_history=policy_history, bound_weight=bound_weight, alpha_init=alpha_init,
+                         fixed_alpha=fixed_alpha, entropy_init=entropy_init, loss_function=loss_function,
+                         num_qvalue_nets=num_qvalue_nets, precision=precision,
+                         dynamics_predictor=dynamics_predictor, action_predictor=action_predictor)
         super().__init__()
         self.encoder = encoder
         self.policy = policy
