@@ -128,7 +128,8 @@ def _rpc_orig_loss(networks: RPCNetworks, arguments: dict[str, Any]) -> RPCLoss:
     )
 
 
-#: The arguments every preset takes: the slices, the policy's history, SAC's settings.
+# What every SAC-based preset takes: the slices, the policy's history, SAC's settings (the MTC
+# presets take every keyword argument of MTCLoss, these among them).
 _SAC_ARGUMENTS = frozenset({
     "history_length", "trained_positions", "policy_history", "gamma", "entropy_init", "fixed_alpha",
     "target_entropy", "loss_function", "reduction", "action_spec",
@@ -188,9 +189,8 @@ PRESETS: Mapping[str, Preset] = MappingProxyType({
     "sac_ae": Preset(_pixel_auxiliary_loss(SACAELoss, "latent_penalty", "decoder_weight_decay"), "sac",
                      _SAC_ARGUMENTS | {"trunk_tau", "latent_penalty", "decoder_weight_decay"}, _ONE_STEP,
                      observation="pixels"),
-    "rpc_orig": Preset(_rpc_orig_loss, "rpc",
-                       _SAC_ARGUMENTS | set(_RPC_ORIG_ARGUMENTS),
-                       _ONE_STEP, learned_alpha=True, observation="states"),
+    "rpc_orig": Preset(_rpc_orig_loss, "rpc", _SAC_ARGUMENTS | set(_RPC_ORIG_ARGUMENTS), _ONE_STEP,
+                       learned_alpha=True, observation="states"),
 })
 
 
