@@ -119,9 +119,9 @@ class SliceBatchMixin:
 
     trained_positions: int = 1
 
+    @abc.abstractmethod
     def _layout_error(self, batch_size: torch.Size) -> str:
         """The error for a batch of ``batch_size`` that is not ``[B, slice_length]``."""
-        raise NotImplementedError
 
     def _check_batch(self, tensordict: TensorDictBase) -> TensorDictBase:
         """The batch as ``[B, T]`` rows of one trajectory each, with every key the loss reads."""
