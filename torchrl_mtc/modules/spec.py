@@ -188,9 +188,10 @@ class NetworkSpec:
             actor = self._sac_actor(action_spec, trunk, features)
             return MTCNetworks(None, actor, actor, self._critic(trunk, features, action_dim), None, None)
         # the order in which earlier releases drew the weights, so that a seed keeps its networks
-        pixel_critic = None if trunk is None else self._critic(trunk, features, action_dim)
+        critic = None if trunk is None else self._critic(trunk, features, action_dim)
         encoder, policy, actor = self._mtc_actor(action_spec, trunk, features)
-        critic = pixel_critic or self._critic(trunk, features, action_dim)
+        if critic is None:
+            critic = self._critic(trunk, features, action_dim)
         sizes = (self.latent_dim, action_dim, self.predictor_lstm_hidden, self.predictor_mlp_hidden)
         return MTCNetworks(
             encoder=encoder,
