@@ -56,6 +56,16 @@ FRAME_STEPS = (0, 20, 40, 60, 80, 100, 120, 140)
 
 # (task, method) -> seed -> samples of that run
 Cells = Mapping[tuple[str, str], Mapping[int, Sequence[float]]]
+# (task, metric, where on its curve) -> method -> one value per seed: what comparison.csv compares
+SeedSamples = dict[tuple[str, str, str], dict[str, np.ndarray]]
+
+#: The metrics that comparison.csv compares, and which way each is better.
+BETTER = {
+    "final_return": "higher",
+    "robustness": "higher",
+    "compressed_bytes": "lower",
+    "predictability_nll": "lower",
+}
 
 
 @dataclass
@@ -299,16 +309,18 @@ def write_rliable(
     )
 
 
-def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> None:
+def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> SeedSamples:
     """Per perturbation, returns normalised per task by the best method's unperturbed mean and
-    averaged over tasks (Figure 2): ``robustness_<perturbation>.png`` and ``robustness.csv``."""
+    averaged over tasks (Figure 2): ``robustness_<perturbation>.png`` and ``robustness.csv``.
+
+    Returns each seed's normalised return at every level and its mean over the levels."""
     returns: dict[str, dict[float, dict[tuple[str, str], dict[int, list[float]]]]] = defaultdict(
         lambda: defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
     )
     for row in _evaluation_rows(runs, "robustness.csv"):
         cell = returns[row["perturbation"]][float(row["level"])][row["task"], row["method"]]
         cell[int(row["seed"])].append(float(row["return"]))
-    summary = []
+    summary, samples = [], {}
     for perturbation, by_level in sorted(returns.items()):
         levels = sorted(by_level)
         grids = {level: score_grid(by_level[level]) for level in levels}
@@ -347,20 +359,29 @@ def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> None:
         summary += _interval_rows(
             scores, "level", levels, confidence, perturbation=perturbation, tasks=len(tasks), seeds=len(seeds)
         )
+        if len(levels) == 1:
+            continue  # a sweep of one level (distractors, for runs trained without them) compares nothing
+        label = ", ".join(tasks)
+        for index, level in enumerate(levels):
+            samples[label, "robustness", f"{perturbation} {level:g}"] = {m: a[:, index] for m, a in scores.items()}
+        samples[label, "robustness", f"{perturbation}, mean of levels"] = {m: a.mean(axis=1) for m, a in scores.items()}
     if summary:
         columns = ("perturbation", "level", "method", "mean", "ci", "tasks", "seeds")
         _write_csv(out / "robustness.csv", summary, columns)
+    return samples
 
 
-def write_compressibility(runs: Sequence[Run], out: Path, confidence: float) -> None:
+def write_compressibility(runs: Sequence[Run], out: Path, confidence: float) -> SeedSamples:
     """Compressed trajectory sizes normalised per task by the largest one (Figure 3):
-    ``compressibility.png`` and ``compressibility.csv``."""
+    ``compressibility.png`` and ``compressibility.csv``; the CIs are over all trajectories.
+
+    Returns each seed's mean compressed size in bytes, the unit a comparison of methods needs."""
     sizes: dict[tuple[str, str], dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
     for row in _evaluation_rows(runs, "compressibility.csv"):
         sizes[row["task"], row["method"]][int(row["seed"])].append(float(row["compressed_bytes"]))
     if not sizes:
-        return
-    tasks, _, seeds = score_grid(sizes)
+        return {}
+    tasks, per_seed, seeds = score_grid(sizes)
     pooled = {
         method: [np.concatenate([sizes[task, method][seed] for seed in seeds]) for task in tasks]
         for method in in_paper_order({method for _, method in sizes})
@@ -368,7 +389,7 @@ def write_compressibility(runs: Sequence[Run], out: Path, confidence: float) -> 
     count = min(len(values) for per_task in pooled.values() for values in per_task)
     if count < 2 or not tasks:
         _note("no compressibility figure: it needs 2 trajectories per task and method")
-        return
+        return {}
     arrays = {
         method: np.stack([values[:count] for values in per_task], axis=1)
         for method, per_task in pooled.items()
@@ -377,18 +398,25 @@ def write_compressibility(runs: Sequence[Run], out: Path, confidence: float) -> 
     metrics.plot_normalised_sizes(normalised, tasks, out / "compressibility.png", confidence=confidence)
     rows = _interval_rows(normalised, "task", tasks, confidence, trajectories=count)
     _write_csv(out / "compressibility.csv", rows, ("task", "method", "mean", "ci", "trajectories"))
+    return {
+        (task, "compressed_bytes", "mean of a seed's trajectories"): {m: a[:, j] for m, a in per_seed.items()}
+        for j, task in enumerate(tasks)
+    }
 
 
-def write_predictability(runs: Sequence[Run], out: Path, confidence: float) -> None:
+def write_predictability(runs: Sequence[Run], out: Path, confidence: float) -> SeedSamples:
     """Held-out NLL of the t-step action predictors, per seed: ``predictability.csv`` (mean, CI)
-    and one ``predictability_<task>.png`` per task (NLL against horizon, 90% CI over seeds)."""
+    and one ``predictability_<task>.png`` per task (NLL against horizon, 90% CI over seeds).
+
+    Returns each seed's NLL at every horizon."""
     nll: dict[tuple[str, str, int], list[float]] = defaultdict(list)
     for row in _evaluation_rows(runs, "predictability.csv"):
         nll[row["task"], row["method"], int(row["horizon"])].append(float(row["nll"]))
     if not nll:
-        return
-    rows = []
+        return {}
+    rows, samples = [], defaultdict(dict)
     for (task, method, horizon), values in sorted(nll.items()):
+        samples[task, "predictability_nll", f"horizon {horizon}"][method] = np.array(values)
         mean, ci = _mean_and_ci(values, confidence)
         rows.append(
             {"task": task, "method": method, "horizon": horizon, "mean_nll": mean, "ci": ci, "seeds": len(values)}
@@ -407,6 +435,7 @@ def write_predictability(runs: Sequence[Run], out: Path, confidence: float) -> N
             xlabel="prediction horizon t (steps)", ylabel="held-out NLL of a_{i+t} given a_i",
             title=f"{task}, {seeds} seeds",
         )
+    return dict(samples)
 
 
 def write_learning_curves(runs: Sequence[Run], out: Path, confidence: float) -> None:
@@ -540,6 +569,65 @@ def write_paper_comparison(
     (out / "paper_comparison.md").write_text("\n".join(lines) + "\n")
 
 
+def write_comparison(
+    samples: SeedSamples, out: Path, confidence: float, significance: float, baseline: str
+) -> None:
+    """Every method against ``baseline``, metric by metric: ``comparison.csv`` and ``comparison.md``.
+
+    For each task, metric (:data:`BETTER`) and point of its curve, the seeds' mean and CI of
+    both methods, Welch's t-test and a verdict (:func:`torchrl_mtc.metrics.compare_means`):
+    ``better`` or ``worse`` where the intervals separate or the test's p-value is below
+    ``significance``, ``nothing separates`` otherwise. Methods need 2 seeds to be compared.
+    """
+    rows = []
+    for (task, metric, where), by_method in samples.items():
+        if len(by_method.get(baseline, ())) < 2:
+            continue
+        for method in in_paper_order(set(by_method) - {baseline}):
+            if len(by_method[method]) < 2:
+                _note(f"{method} is not compared on {task} {metric} ({where}): it has one seed")
+                continue
+            result = metrics.compare_means(by_method[method], by_method[baseline], confidence, significance)
+            higher = result.mean > result.baseline_mean
+            verdict = (
+                ("better" if higher == (BETTER[metric] == "higher") else "worse")
+                if result.separates else "nothing separates"
+            )
+            rows.append({
+                "task": task, "metric": metric, "at": where, "better": BETTER[metric], "method": method,
+                "mean": result.mean, "ci": result.ci, "seeds": len(by_method[method]), "baseline": baseline,
+                "baseline_mean": result.baseline_mean, "baseline_ci": result.baseline_ci,
+                "baseline_seeds": len(by_method[baseline]), "welch_t": result.t, "welch_dof": result.dof,
+                "welch_p": result.p_value, "intervals_separate": result.intervals_separate, "verdict": verdict,
+            })
+    if not rows:
+        _note(f"no comparison.csv: it needs {baseline} and another method with 2 seeds each on a metric")
+        return
+    _write_csv(out / "comparison.csv", rows, list(rows[0]))
+    lines = [
+        f"Mean ± {confidence:.0%} CI over seeds (n); Welch's two-sided p; a verdict only where the "
+        f"intervals separate or p < {significance:g}. Each row is its own test: among many rows, about "
+        f"{significance:.0%} of those where the methods do not differ will separate by chance.",
+        "",
+        "| task | metric | at | better | method (n) | baseline (n) | p | verdict |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for row in rows:
+        lines.append(
+            f"| {row['task']} | {row['metric']} | {row['at']} | {row['better']} | {row['method']}: "
+            f"{_format(row['mean'], row['ci'])} ({row['seeds']}) | {row['baseline']}: "
+            f"{_format(row['baseline_mean'], row['baseline_ci'])} ({row['baseline_seeds']}) | "
+            f"{row['welch_p']:.2g} | {row['verdict']} |"
+        )
+    (out / "comparison.md").write_text("\n".join(lines) + "\n")
+
+
+def _format(mean: float, ci: float) -> str:
+    """``mean ± ci``, both to the decimal of the mean's third significant digit."""
+    decimals = max(0, 2 - int(np.floor(np.log10(abs(mean))))) if mean else 3
+    return f"{mean:.{decimals}f} ± {ci:.{decimals}f}"
+
+
 def write_episodes(runs: Sequence[Run], out: Path, frame_steps: Sequence[int], trajectory_steps: int) -> None:
     """Per task, the lowest-seed run of each method side by side (paper, Figure 1):
     ``trajectories_<task>.png`` from their ``trajectory.csv`` and ``frames_<task>.png`` from
@@ -583,6 +671,8 @@ def aggregate(
     trajectory_steps: int = 250,
     frames: int | None = None,
     dual_only: bool = False,
+    baseline: str = "sac",
+    significance: float = 0.1,
 ) -> Path:
     """Writes every table and figure of the runs under ``root`` into ``out`` (``root/aggregate``).
 
@@ -592,6 +682,9 @@ def aggregate(
     ``frames`` compares the runs at that budget, from their training evaluations only: the
     robustness, compressibility, predictability and video files of ``evaluate.py`` belong to each
     run's latest policy, so they are left out then.
+
+    ``comparison.csv`` sets every method against ``baseline`` on each metric
+    (:func:`write_comparison`, Welch's test at ``significance``).
 
     Raises:
         ValueError: when ``root`` holds no run, or ``paper`` lacks a column.
@@ -610,19 +703,24 @@ def aggregate(
     out.mkdir(parents=True, exist_ok=True)
     final_frames = _frames_of(runs)
     tasks, scores = write_results_table(runs, out, confidence, final_frames)
+    samples: SeedSamples = {
+        (task, "final_return", "last evaluation"): {m: a[:, j] for m, a in scores.items()}
+        for j, task in enumerate(tasks)
+    }
     if scores:
         write_rliable(scores, tasks, out, reps)
         if paper is not None:
             write_paper_comparison(scores, tasks, final_frames, paper, out, confidence)
     write_learning_curves(runs, out, confidence)
     write_dual(run_folders(root), out, confidence, frames)
-    if frames is not None:
+    if frames is None:
+        samples |= write_robustness(runs, out, confidence)
+        samples |= write_compressibility(runs, out, confidence)
+        samples |= write_predictability(runs, out, confidence)
+        write_episodes(runs, out, frame_steps, trajectory_steps)
+    else:
         _note(f"at {frames} frames: robustness, compressibility and videos left out")
-        return out
-    write_robustness(runs, out, confidence)
-    write_compressibility(runs, out, confidence)
-    write_predictability(runs, out, confidence)
-    write_episodes(runs, out, frame_steps, trajectory_steps)
+    write_comparison(samples, out, confidence, significance, baseline)
     return out
 
 
@@ -649,6 +747,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         "--dual-only", action="store_true",
         help="only the dual's files (dual.csv, dual_rates.csv, dual.png) of every run's training log",
     )
+    parser.add_argument("--baseline", help="the method comparison.csv sets the others against (sac)")
+    parser.add_argument("--significance", type=float, help="level of comparison.csv's Welch tests (0.1)")
     out = aggregate(**vars(parser.parse_args(argv)))
     print(f"aggregate written to {out}")
     for name in sorted(path.name for path in out.iterdir()):

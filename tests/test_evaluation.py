@@ -368,7 +368,9 @@ def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
 
     paper = tmp_path / "paper.csv"
     paper.write_text("task,method,mean,ci,seeds,steps\nwalker_stand,mtc,983,2,20,1000000\n")
-    out = aggregate(tmp_path, reps=200, paper=paper, frame_steps=(0, 5), trajectory_steps=4)
+    out = aggregate(
+        tmp_path, reps=200, paper=paper, frame_steps=(0, 5), trajectory_steps=4, baseline="lz_sac"
+    )
     assert (out / "results_table.md").read_text().splitlines()[0] == "| Task | mtc | lz_sac |"  # the paper's order, not alphabetical
     for name in (
         "results_table.md",
@@ -420,6 +422,18 @@ def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
     assert curves["mtc", 0.5] == pytest.approx(0.8, abs=0.01)
     sizes = {row["method"]: float(row["mean"]) for row in _rows(out / "compressibility.csv")}
     assert sizes["mtc"] < sizes["lz_sac"] <= 1.0
+    verdicts = {(row["metric"], row["at"]): row for row in _rows(out / "comparison.csv")}
+    assert {row["method"] for row in verdicts.values()} == {"mtc"}
+    final = verdicts["final_return", "last evaluation"]
+    assert float(final["mean"]) == pytest.approx(901.0) and float(final["baseline_mean"]) == pytest.approx(721.0)
+    assert final["verdict"] == "better" and final["intervals_separate"] == "True"
+    assert verdicts["compressed_bytes", "mean of a seed's trajectories"]["verdict"] == "better"  # smaller
+    assert verdicts["robustness", "mass, mean of levels"]["verdict"] == "better"
+    # every seed of both methods has the same spread; the horizon-3 gap (0.75) is within it
+    assert verdicts["predictability_nll", "horizon 3"]["verdict"] == "nothing separates"
+    assert "| walker_stand | final_return | last evaluation | higher | mtc: 901 ± 2 (3) | lz_sac: 721 ± 2 (3) |" in (
+        out / "comparison.md"
+    ).read_text()
 
 
 def test_aggregate_shows_the_dual_of_each_schedule(tmp_path: Path) -> None:

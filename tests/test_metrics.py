@@ -9,6 +9,7 @@ from scipy import stats
 from torchrl_mtc.metrics import (
     IntervalEstimate,
     action_predictability,
+    compare_means,
     compressed_size,
     interquartile_mean,
     mean_confidence_interval,
@@ -174,6 +175,26 @@ class TestStatistics:
             mean_confidence_interval([1.0])
         with pytest.raises(ValueError, match="confidence must be in \\(0, 1\\), got 90"):
             mean_confidence_interval([1.0, 2.0], confidence=90)
+
+    def test_compare_means_is_welchs_test(self):
+        mtc, sac = np.array([822.0, 619.0, 700.0]), np.array([571.0, 462.0, 765.0, 600.0])
+        result = compare_means(mtc, sac)
+        welch = stats.ttest_ind(mtc, sac, equal_var=False)
+        assert (result.t, result.p_value) == pytest.approx((welch.statistic, welch.pvalue))
+        assert result.dof == pytest.approx(welch.df)
+        assert result.ci == pytest.approx(mean_confidence_interval(mtc)[1])
+        assert not result.intervals_separate and not result.separates
+        # disjoint intervals separate even where the test is undefined (no spread at all)
+        constant = compare_means([1.0, 1.0], [2.0, 2.0])
+        assert np.isnan(constant.p_value) and constant.intervals_separate and constant.separates
+        # overlapping intervals, yet Welch's test separates at 0.1
+        close = compare_means([10.0, 11.0, 12.0], [12.0, 13.0, 14.0])
+        assert not close.intervals_separate and close.p_value < 0.1 and close.separates
+        assert not compare_means([10.0, 11.0, 12.0], [12.0, 13.0, 14.0], significance=0.05).separates
+        with pytest.raises(ValueError, match="significance must be in \\(0, 1\\), got 10"):
+            compare_means(mtc, sac, significance=10)
+        with pytest.raises(ValueError, match="at least 2 samples along axis 0, got 1"):
+            compare_means([1.0], sac)
 
     def test_normalise_by_best_mean(self):
         scores = {"mtc": [[8.0, 1.0], [12.0, 3.0]], "sac": [[4.0, 4.0], [6.0, 4.0]]}

@@ -24,6 +24,8 @@ from torchrl_mtc.metrics._arrays import as_score_dict, to_numpy
 
 __all__ = [
     "IntervalEstimate",
+    "MeanComparison",
+    "compare_means",
     "PerformanceProfile",
     "interquartile_mean",
     "mean_confidence_interval",
@@ -39,6 +41,23 @@ class IntervalEstimate(NamedTuple):
     point: float
     lower: float
     upper: float
+
+
+class MeanComparison(NamedTuple):
+    """A method's mean against a baseline's, each with its confidence interval, and Welch's test."""
+
+    mean: float
+    ci: float
+    baseline_mean: float
+    baseline_ci: float
+    #: Welch's t statistic of ``mean - baseline_mean``, its degrees of freedom and two-sided p-value
+    t: float
+    dof: float
+    p_value: float
+    #: whether the two confidence intervals are disjoint
+    intervals_separate: bool
+    #: whether the intervals separate or Welch's p-value is below the significance level
+    separates: bool
 
 
 class PerformanceProfile(NamedTuple):
@@ -85,6 +104,55 @@ def mean_confidence_interval(
     standard_error = samples.std(axis=axis, ddof=1) / np.sqrt(num_samples)
     quantile = stats.t.ppf((1.0 + confidence) / 2.0, df=num_samples - 1)
     return mean, quantile * standard_error
+
+
+def compare_means(
+    samples: ArrayLike, baseline: ArrayLike, confidence: float = 0.9, significance: float = 0.1
+) -> MeanComparison:
+    """Whether the mean of ``samples`` differs from the mean of ``baseline`` (independent runs).
+
+    Two criteria, either of which separates the means: the Student-t confidence intervals of
+    :func:`mean_confidence_interval` are disjoint, or Welch's unequal-variance t-test,
+    ``t = (m_a - m_b) / sqrt(s_a^2 / n_a + s_b^2 / n_b)`` with Welch-Satterthwaite degrees of
+    freedom, gives a two-sided p-value below ``significance``. With 3 seeds a method the test
+    separates smaller differences than the intervals do. Where both samples are constant the
+    test is undefined (NaN: no spread beyond rounding) and only the intervals (then points) decide.
+
+    Args:
+        samples: the method's per-run values (e.g. one final return per seed), at least 2.
+        baseline: the baseline's per-run values, at least 2; the counts may differ.
+        confidence: coverage of both intervals, in ``(0, 1)``.
+        significance: level of the test, in ``(0, 1)``.
+
+    Returns:
+        The :class:`MeanComparison`.
+
+    Examples:
+        >>> result = compare_means([820.0, 620.0, 700.0], [570.0, 460.0, 765.0])
+        >>> result.intervals_separate, result.separates, round(result.p_value, 2)
+        (False, False, 0.35)
+        >>> compare_means([10.0, 11.0, 12.0], [1.0, 2.0, 3.0]).separates
+        True
+    """
+    if not 0.0 < significance < 1.0:
+        raise ValueError(f"significance must be in (0, 1), got {significance}.")
+    samples = to_numpy(samples).astype(np.float64).ravel()
+    baseline = to_numpy(baseline).astype(np.float64).ravel()
+    mean, ci = mean_confidence_interval(samples, confidence)
+    baseline_mean, baseline_ci = mean_confidence_interval(baseline, confidence)
+    spread = [not np.allclose(x, x.mean(), rtol=1e-9, atol=0.0) for x in (samples, baseline)]
+    if any(spread):
+        test = stats.ttest_ind(samples, baseline, equal_var=False)
+        t, dof, p_value = float(test.statistic), float(test.df), float(test.pvalue)
+    else:
+        t = dof = p_value = float("nan")
+    intervals_separate = bool(
+        mean - ci > baseline_mean + baseline_ci or baseline_mean - baseline_ci > mean + ci
+    )
+    return MeanComparison(
+        float(mean), float(ci), float(baseline_mean), float(baseline_ci), t, dof, p_value,
+        intervals_separate, intervals_separate or bool(p_value < significance),
+    )
 
 
 def normalise_by_best_mean(scores: Mapping[str, ArrayLike]) -> dict[str, np.ndarray]:
