@@ -1,4 +1,6 @@
 import bz2
+import doctest
+import importlib
 import io
 
 import numpy as np
@@ -303,3 +305,11 @@ class TestPlots:
         with pytest.raises(ValueError, match=r"has shape \(2, 8, 8\); expected \[n, height, width, 3\]"):
             plot_frame_strips({"mtc": frames[..., 0]}, tmp_path / "f.png")
         assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("module", ["statistics", "compressibility", "predictability", "plots"])
+def test_docstring_examples_run(module: str) -> None:
+    result = doctest.testmod(
+        importlib.import_module(f"torchrl_mtc.metrics.{module}"), optionflags=doctest.NORMALIZE_WHITESPACE
+    )
+    assert result.attempted > 0 and result.failed == 0
