@@ -63,6 +63,7 @@ SeedSamples = dict[tuple[str, str, str], dict[str, np.ndarray]]
 BETTER = {
     "final_return": "higher",
     "robustness": "higher",
+    "robustness_retained": "higher",
     "compressed_bytes": "lower",
     "predictability_nll": "lower",
 }
@@ -359,15 +360,41 @@ def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> SeedS
         summary += _interval_rows(
             scores, "level", levels, confidence, perturbation=perturbation, tasks=len(tasks), seeds=len(seeds)
         )
-        if len(levels) == 1:
-            continue  # a sweep of one level (distractors, for runs trained without them) compares nothing
-        label = ", ".join(tasks)
-        for index, level in enumerate(levels):
-            samples[label, "robustness", f"{perturbation} {level:g}"] = {m: a[:, index] for m, a in scores.items()}
-        samples[label, "robustness", f"{perturbation}, mean of levels"] = {m: a.mean(axis=1) for m, a in scores.items()}
+        if len(levels) > 1:  # a sweep of one level (distractors, for runs trained without them) compares nothing
+            samples |= _robustness_samples(", ".join(tasks), perturbation, levels, curves, scores, references)
     if summary:
         columns = ("perturbation", "level", "method", "mean", "ci", "tasks", "seeds")
         _write_csv(out / "robustness.csv", summary, columns)
+    return samples
+
+
+def _robustness_samples(
+    label: str,
+    perturbation: str,
+    levels: Sequence[float],
+    curves: Mapping[float, Mapping[str, np.ndarray]],
+    scores: Mapping[str, np.ndarray],
+    references: Sequence[float],
+) -> SeedSamples:
+    """Per seed: the normalised return at each level and its mean over the levels; and, where the
+    sweep has one clean level, the share of its own clean return a seed keeps under perturbation
+    (``robustness_retained``), which does not favour the method that starts higher."""
+    samples = {
+        (label, "robustness", f"{perturbation} {level:g}"): {m: a[:, index] for m, a in scores.items()}
+        for index, level in enumerate(levels)
+    }
+    samples[label, "robustness", f"{perturbation}, mean of levels"] = {m: a.mean(axis=1) for m, a in scores.items()}
+    if len(references) != 1:
+        return samples
+    clean = {method: curves[references[0]][method] for method in scores}
+    if any(np.any(returns <= 0) for returns in clean.values()):
+        _note(f"no {perturbation} robustness_retained: a seed's clean return is not positive")
+        return samples
+    perturbed = [level for level in levels if level != references[0]]
+    samples[label, "robustness_retained", f"{perturbation}, mean of perturbed levels"] = {
+        method: np.mean([curves[level][method] / clean[method] for level in perturbed], axis=(0, 2))
+        for method in scores
+    }
     return samples
 
 

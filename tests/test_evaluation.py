@@ -429,6 +429,11 @@ def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
     assert final["verdict"] == "better" and final["intervals_separate"] == "True"
     assert verdicts["compressed_bytes", "mean of a seed's trajectories"]["verdict"] == "better"  # smaller
     assert verdicts["robustness", "mass, mean of levels"]["verdict"] == "better"
+    # at mass 0.5 mtc keeps (800 + 0.5) / (1000 + 0.5) of its clean return, lz_sac (640 + 0.5) / (800 + 0.5)
+    retained = verdicts["robustness_retained", "mass, mean of perturbed levels"]
+    assert float(retained["mean"]) == pytest.approx(800.5 / 1000.5)
+    assert float(retained["baseline_mean"]) == pytest.approx(640.5 / 800.5)
+    assert retained["verdict"] == "worse"  # the higher return, yet the smaller share of it kept
     # every seed of both methods has the same spread; the horizon-3 gap (0.75) is within it
     assert verdicts["predictability_nll", "horizon 3"]["verdict"] == "nothing separates"
     assert "| walker_stand | final_return | last evaluation | higher | mtc: 901 ± 2 (3) | lz_sac: 721 ± 2 (3) |" in (
