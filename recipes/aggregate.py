@@ -6,10 +6,11 @@
     python recipes/aggregate.py multirun/<time> --frames 50000   # runs still training, at 50k
 
 Every folder under the sweep holding ``config.yaml`` and ``metrics.csv`` is a run; its
-``robustness.csv``, ``compressibility.csv``, ``predictability.csv``, ``trajectory.csv`` and
-``episode.mp4`` (``evaluate.py``) are used when present. Runs are grouped by task and method (``algo.name``); runs trained
-with distractors count as their own task. Scores are compared over the seeds every method
-has on every task.
+``robustness*.csv`` (the paper's sweeps and any single sweep evaluated beside them),
+``compressibility.csv``, ``predictability.csv``, ``trajectory.csv`` and ``episode.mp4``
+(``evaluate.py``) are used when present. Runs are grouped by task and method (``algo.name``);
+runs trained with distractors count as their own task. Scores are compared over the seeds
+every method has on every task; ``comparison.csv`` sets each method against a baseline.
 """
 
 from __future__ import annotations
@@ -102,6 +103,23 @@ def _evaluation_rows(runs: Sequence[Run], name: str) -> Iterator[dict[str, str]]
     for folder in sorted({r.folder for r in runs}):
         if (folder / name).exists():
             yield from _read_csv(folder / name)
+
+
+def _robustness_rows(runs: Sequence[Run]) -> Iterator[dict[str, str]]:
+    """The rows of every ``robustness*.csv`` of each run: ``robustness.csv`` and any further sweeps
+    saved beside it (say ``robustness_rwrl.csv``), each perturbation in one file only."""
+    for folder in sorted({r.folder for r in runs}):
+        seen: dict[str, Path] = {}
+        for path in sorted(folder.glob("robustness*.csv")):
+            rows = _read_csv(path)
+            for perturbation in sorted({row["perturbation"] for row in rows}):
+                if perturbation in seen:
+                    raise ValueError(
+                        f"{folder} has the {perturbation} sweep in both {seen[perturbation].name} and "
+                        f"{path.name}; keep one, or its episodes would count twice."
+                    )
+                seen[perturbation] = path
+            yield from rows
 
 
 def _note(message: str) -> None:
@@ -318,7 +336,7 @@ def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> SeedS
     returns: dict[str, dict[float, dict[tuple[str, str], dict[int, list[float]]]]] = defaultdict(
         lambda: defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
     )
-    for row in _evaluation_rows(runs, "robustness.csv"):
+    for row in _robustness_rows(runs):
         cell = returns[row["perturbation"]][float(row["level"])][row["task"], row["method"]]
         cell[int(row["seed"])].append(float(row["return"]))
     summary, samples = [], {}

@@ -4,7 +4,8 @@
     python recipes/evaluate.py run=runs/<run folder>/policy.pt sweep=mass levels=[0.5,1.0,1.5]
     python recipes/evaluate.py run=runs/<run folder> sweep=obs_noise metrics=false out=/tmp/eval
 
-Writes robustness.csv and robustness.png, and unless ``metrics=false`` compressibility.csv,
+Writes robustness.csv and robustness.png (robustness_<sweep>.csv/.png for a single sweep, so
+that it never replaces the paper's four), and unless ``metrics=false`` compressibility.csv,
 predictability.csv, trajectory.csv (the first measured trajectory) and trajectories.png, into the
 run folder (or ``out=``); ``video=true`` adds episode.mp4, one deterministic episode of the clean
 task.
@@ -24,6 +25,7 @@ from evaluate_utils import (
     make_env_fn,
     plot_sweeps,
     resolve_sweeps,
+    robustness_stem,
     sweep_names,
     write_csv,
     write_trajectory_metrics,
@@ -82,8 +84,9 @@ def main(cfg: DictConfig) -> None:
         )
         rows.extend({**labels, **row} for row in sweep_rows)
     columns = ROBUSTNESS_COLUMNS + (("success",) if "success" in rows[0] else ())
-    write_csv(out / "robustness.csv", rows, columns)
-    plot_sweeps(rows, sweeps, out / "robustness.png", f"{run.task} {run.method} seed {run.seed}")
+    stem = robustness_stem(cfg.sweep)
+    write_csv(out / f"{stem}.csv", rows, columns)
+    plot_sweeps(rows, sweeps, out / f"{stem}.png", f"{run.task} {run.method} seed {run.seed}")
 
     if cfg.metrics:
         bar.set_postfix(sweep="trajectories")

@@ -61,6 +61,17 @@ def sweep_names(sweep: str) -> list[str]:
     return [sweep]
 
 
+def robustness_stem(sweep: str) -> str:
+    """The name of the robustness files of ``sweep=``: ``robustness`` for the paper's four,
+    ``robustness_<sweep>`` for one sweep, so that evaluating one more sweep keeps the others'.
+
+    Examples:
+        >>> robustness_stem("all"), robustness_stem("action_delay")
+        ('robustness', 'robustness_action_delay')
+    """
+    return "robustness" if sweep == ALL_SWEEPS else f"robustness_{sweep}"
+
+
 def resolve_sweeps(cfg: DictConfig, run: EvaluatedRun) -> list[PerturbationSweep]:
     """The sweeps to run, at the paper's levels for the run's env family unless ``levels=``.
 

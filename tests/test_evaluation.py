@@ -175,8 +175,11 @@ def test_evaluate_each_sweep(
         "predictor_epochs=2",
     ]
     video = sweep == "obs_noise"
+    paper_sweeps = tmp_path / "robustness.csv"  # an earlier evaluate.py sweep=all
+    paper_sweeps.write_text("task,method,seed,perturbation,level,episode,return\n")
     _recipe("evaluate.py", *arguments, f"video={str(video).lower()}", *([f"levels={levels}"] if levels else []))
-    rows = _rows(tmp_path / "robustness.csv")
+    assert paper_sweeps.read_text() == "task,method,seed,perturbation,level,episode,return\n"  # kept
+    rows = _rows(tmp_path / f"robustness_{sweep}.csv")
     expected_levels = [float(v) for v in levels.strip("[]").split(",")] if levels else [0.0]
     assert [float(row["level"]) for row in rows] == [
         level for level in expected_levels for _ in range(2)
@@ -184,7 +187,7 @@ def test_evaluate_each_sweep(
     assert {(row["task"], row["method"], row["seed"], row["perturbation"]) for row in rows} == {
         ("finger_spin", "mtc", "0", sweep)
     }
-    assert (tmp_path / "robustness.png").stat().st_size > 0
+    assert (tmp_path / f"robustness_{sweep}.png").stat().st_size > 0
     assert (tmp_path / "compressibility.csv").exists() == metrics
     if video:
         import imageio.v2 as imageio
@@ -213,8 +216,8 @@ def test_evaluate_from_checkpoint_matches_policy_file(trained_run: Path, tmp_pat
     common = ["sweep=obs_noise", "levels=[0.1]", "episodes=2", "max_steps=20", "metrics=false"]
     _recipe("evaluate.py", f"run={trained_run}/policy.pt", f"out={tmp_path / 'policy'}", *common)
     _recipe("evaluate.py", f"run={from_checkpoint}", *common)
-    returns = [row["return"] for row in _rows(tmp_path / "policy" / "robustness.csv")]
-    assert returns == [row["return"] for row in _rows(from_checkpoint / "robustness.csv")]
+    returns = [row["return"] for row in _rows(tmp_path / "policy" / "robustness_obs_noise.csv")]
+    assert returns == [row["return"] for row in _rows(from_checkpoint / "robustness_obs_noise.csv")]
 
 
 def test_evaluate_rejects_bad_inputs(trained_run: Path, tmp_path: Path) -> None:
@@ -422,6 +425,7 @@ def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
     assert curves["mtc", 0.5] == pytest.approx(0.8, abs=0.01)
     sizes = {row["method"]: float(row["mean"]) for row in _rows(out / "compressibility.csv")}
     assert sizes["mtc"] < sizes["lz_sac"] <= 1.0
+    assert {row["perturbation"] for row in _rows(out / "robustness.csv")} == {"mass"}
     verdicts = {(row["metric"], row["at"]): row for row in _rows(out / "comparison.csv")}
     assert {row["method"] for row in verdicts.values()} == {"mtc"}
     final = verdicts["final_return", "last evaluation"]
@@ -439,6 +443,20 @@ def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
     assert "| walker_stand | final_return | last evaluation | higher | mtc: 901 ± 2 (3) | lz_sac: 721 ± 2 (3) |" in (
         out / "comparison.md"
     ).read_text()
+
+    # a sweep evaluated later (evaluate.py sweep=action_delay) joins the run's paper sweeps
+    for folder in sorted(tmp_path.glob("*_[0-9]")):
+        method, seed = folder.name.rsplit("_", 1)
+        (folder / "robustness_action_delay.csv").write_text(
+            "task,method,seed,perturbation,level,episode,return\n"
+            + "".join(f"walker_stand,{method},{seed},action_delay,{level},0,{900 - 50 * level + int(seed)}\n" for level in (0, 3))
+        )
+    with_delay = aggregate(tmp_path, out=tmp_path / "with_delay", reps=200, frame_steps=(0, 5))
+    assert {row["perturbation"] for row in _rows(with_delay / "robustness.csv")} == {"mass", "action_delay"}
+    assert (with_delay / "robustness_action_delay.png").stat().st_size > 0
+    (tmp_path / "mtc_0" / "robustness_mass.csv").write_text((tmp_path / "mtc_0" / "robustness.csv").read_text())
+    with pytest.raises(ValueError, match="has the mass sweep in both robustness.csv and robustness_mass.csv"):
+        aggregate(tmp_path, out=tmp_path / "twice", reps=200)
 
 
 def test_aggregate_shows_the_dual_of_each_schedule(tmp_path: Path) -> None:

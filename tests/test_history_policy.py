@@ -289,7 +289,7 @@ def test_evaluate_stacks_the_history_of_the_policy(history_run, tmp_path):
     result = subprocess.run([sys.executable, str(ROOT / "recipes" / "evaluate.py"), *arguments],
                             cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
-    with open(tmp_path / "robustness.csv", newline="") as handle:
+    with open(tmp_path / "robustness_obs_noise.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
     assert [(row["method"], row["perturbation"], row["level"], row["episode"]) for row in rows] == [
         (algo, "obs_noise", "0.1", "0"), (algo, "obs_noise", "0.1", "1")

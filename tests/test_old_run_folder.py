@@ -47,7 +47,7 @@ def test_committed_policy_files_load_and_act(path):
 def test_an_old_policy_file_evaluates(tmp_path):
     _recipe("evaluate.py", f"run={OLD_RUN / 'policy.pt'}", "sweep=obs_noise", "levels=[0.1]", "episodes=2",
             "max_steps=20", "metrics=false", f"out={tmp_path}")
-    assert [row["level"] for row in _rows(tmp_path / "robustness.csv")] == ["0.1", "0.1"]
+    assert [row["level"] for row in _rows(tmp_path / "robustness_obs_noise.csv")] == ["0.1", "0.1"]
 
 
 def test_an_old_run_folder_resumes_and_trains_on(tmp_path):

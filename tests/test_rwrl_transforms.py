@@ -895,9 +895,9 @@ def test_evaluate_recipe_runs_an_rwrl_sweep(
         f"out={tmp_path}",
         "metrics=false",
     )
-    rows = _rows(tmp_path / "robustness.csv")
+    rows = _rows(tmp_path / "robustness_obs_stuck.csv")
     assert [float(row["level"]) for row in rows] == [
         level for level in RWRL_SWEEPS["obs_stuck"].levels for _ in range(2)
     ]
     assert {row["perturbation"] for row in rows} == {"obs_stuck"}
-    assert (tmp_path / "robustness.png").stat().st_size > 0
+    assert (tmp_path / "robustness_obs_stuck.png").stat().st_size > 0
