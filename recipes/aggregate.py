@@ -557,6 +557,9 @@ def write_dual(folders: Sequence[Path], out: Path, confidence: float, frames: in
     for task in sorted({task for task, _ in logs}):
         for method in in_paper_order({method for t, method in logs if t == task}):
             seeds = logs[task, method]
+            if len(seeds) < 2:
+                _note(f"{task} {method} is in dual_rates.csv only: dual.csv's intervals need 2 seeds")
+                continue
             frames = sorted(set.intersection(*(set(log) for log in seeds.values())))
             alpha_init, alpha_lr, target = settings[task, method]
             values = np.array([[seeds[seed][f] for f in frames] for seed in sorted(seeds)])
@@ -574,6 +577,8 @@ def write_dual(folders: Sequence[Path], out: Path, confidence: float, frames: in
                     "alpha_mean": alpha_mean[index], "alpha_ci": alpha_ci[index],
                     "alpha_ceiling": ceiling[index], "target_bound": target, "seeds": len(seeds),
                 })
+    if not rows:
+        return
     _write_csv(out / "dual.csv", rows, list(rows[0]))
     metrics.plot_dual_schedules(curves, out / "dual.png", confidence, title="the total-correlation dual")
 

@@ -466,9 +466,9 @@ def test_aggregate_shows_the_dual_of_each_schedule(tmp_path: Path) -> None:
     finally:
         sys.path.remove(str(RECIPES))
 
-    schedules = {"mtc": 1e-4, "mtc_fast_dual": 1e-3}
+    schedules = {"mtc": 1e-4, "mtc_fast_dual": 1e-3, "mtc_noa_fast_dual": 1e-3}
     for method, alpha_lr in schedules.items():
-        for seed in (0, 1):
+        for seed in (0,) if method == "mtc_noa_fast_dual" else (0, 1):  # a method that has just begun
             folder = tmp_path / f"{method}_{seed}"
             folder.mkdir()
             algo = {"name": method, "alpha_init": 1e-6, "alpha_lr": alpha_lr, "target_bound": -7.0}
@@ -492,6 +492,7 @@ def test_aggregate_shows_the_dual_of_each_schedule(tmp_path: Path) -> None:
     assert rates["mtc", "0"]["first_frames_at_target"] == ""
     dual = {(row["method"], int(row["frames"])): row for row in _rows(out / "dual.csv")}
     assert sorted(dual) == [(m, f) for m in ("mtc", "mtc_fast_dual") for f in (2000, 3000, 4000)]
+    assert ("mtc_noa_fast_dual", "0") in rates  # one seed: its rate, but no interval
     row = dual["mtc_fast_dual", 4000]
     assert float(row["alpha_ceiling"]) == pytest.approx(1e-6 * np.exp(1e-3 * 3000))
     assert float(row["bound_mean"]) == pytest.approx(-6.5) and row["seeds"] == "2"
