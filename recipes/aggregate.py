@@ -379,7 +379,7 @@ def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> SeedS
             scores, "level", levels, confidence, perturbation=perturbation, tasks=len(tasks), seeds=len(seeds)
         )
         if len(levels) > 1:  # a sweep of one level (distractors, for runs trained without them) compares nothing
-            samples |= _robustness_samples(", ".join(tasks), perturbation, levels, curves, scores, references)
+            samples |= _robustness_samples(", ".join(tasks), perturbation, curves, scores, references)
     if summary:
         columns = ("perturbation", "level", "method", "mean", "ci", "tasks", "seeds")
         _write_csv(out / "robustness.csv", summary, columns)
@@ -389,14 +389,18 @@ def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> SeedS
 def _robustness_samples(
     label: str,
     perturbation: str,
-    levels: Sequence[float],
     curves: Mapping[float, Mapping[str, np.ndarray]],
     scores: Mapping[str, np.ndarray],
     references: Sequence[float],
 ) -> SeedSamples:
     """Per seed: the normalised return at each level and its mean over the levels; and, where the
     sweep has one clean level, the share of its own clean return a seed keeps under perturbation
-    (``robustness_retained``), which does not favour the method that starts higher."""
+    (``robustness_retained``), which does not favour the method that starts higher.
+
+    ``curves`` maps each level, in increasing order, to ``{method: [seeds, tasks]}`` returns;
+    ``scores`` maps each method to its normalised ``[seeds, levels]``.
+    """
+    levels = list(curves)
     samples = {
         (label, "robustness", f"{perturbation} {level:g}"): {m: a[:, index] for m, a in scores.items()}
         for index, level in enumerate(levels)

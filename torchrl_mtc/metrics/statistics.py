@@ -25,8 +25,8 @@ from torchrl_mtc.metrics._arrays import as_score_dict, to_numpy
 __all__ = [
     "IntervalEstimate",
     "MeanComparison",
-    "compare_means",
     "PerformanceProfile",
+    "compare_means",
     "interquartile_mean",
     "mean_confidence_interval",
     "normalise_by_best_mean",
