@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike
 from omegaconf import OmegaConf
 
 from torchrl_mtc import metrics
-from torchrl_mtc.envs import PAPER_SWEEPS
+from torchrl_mtc.envs import PAPER_SWEEPS, RWRL_SWEEPS
 from torchrl_mtc.evaluation import read_video_frames
 
 #: The paper's column order (Table 1: MTC, RPC, RPC-Orig, LZ-SAC, SPAC, SAC; the pixel table
@@ -39,6 +39,10 @@ METHOD_ORDER = (
     "mtc_fast_dual", "mtc_noa_fast_dual",
     "mtc_history", "sac_history",
 )
+
+#: Each sweep ``evaluate.py`` runs, by name: its clean (reference) level and its axis label.
+#: Meta-World's sweeps share the paper's names and references.
+SWEEPS = {**PAPER_SWEEPS, **RWRL_SWEEPS}
 
 
 def in_paper_order(methods) -> list[str]:
@@ -355,7 +359,7 @@ def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> SeedS
             rows = [grid_seeds.index(seed) for seed in seeds]
             columns = [grid_tasks.index(task) for task in tasks]
             curves[level] = {method: arrays[method][np.ix_(rows, columns)] for method in methods}
-        sweep = PAPER_SWEEPS.get(perturbation)
+        sweep = SWEEPS.get(perturbation)
         references = [sweep.reference] if sweep is not None and sweep.reference in curves else levels
         best = np.max(
             [curves[level][method].mean(axis=0) for level in references for method in methods],
@@ -373,7 +377,7 @@ def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> SeedS
         metrics.plot_robustness_curves(
             levels, scores, out / f"robustness_{perturbation}.png", confidence=confidence,
             xlabel=sweep.label if sweep is not None else perturbation,
-            title=f"{len(tasks)} tasks, {len(seeds)} seeds",
+            title=f"{tasks[0] if len(tasks) == 1 else f'{len(tasks)} tasks'}, {len(seeds)} seeds",
         )
         summary += _interval_rows(
             scores, "level", levels, confidence, perturbation=perturbation, tasks=len(tasks), seeds=len(seeds)

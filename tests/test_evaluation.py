@@ -444,16 +444,29 @@ def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
         out / "comparison.md"
     ).read_text()
 
-    # a sweep evaluated later (evaluate.py sweep=action_delay) joins the run's paper sweeps
+    # a sweep evaluated later (evaluate.py sweep=action_delay) joins the run's paper sweeps, normalised
+    # by its clean level (delay 0) even where a delay scores higher
     for folder in sorted(tmp_path.glob("*_[0-9]")):
         method, seed = folder.name.rsplit("_", 1)
         (folder / "robustness_action_delay.csv").write_text(
             "task,method,seed,perturbation,level,episode,return\n"
-            + "".join(f"walker_stand,{method},{seed},action_delay,{level},0,{900 - 50 * level + int(seed)}\n" for level in (0, 3))
+            + "".join(f"walker_stand,{method},{seed},action_delay,{level},0,{900 + 50 * level + int(seed)}\n" for level in (0, 3))
         )
-    with_delay = aggregate(tmp_path, out=tmp_path / "with_delay", reps=200, frame_steps=(0, 5))
+    with_delay = aggregate(
+        tmp_path, out=tmp_path / "with_delay", reps=200, frame_steps=(0, 5), baseline="lz_sac"
+    )
     assert {row["perturbation"] for row in _rows(with_delay / "robustness.csv")} == {"mass", "action_delay"}
     assert (with_delay / "robustness_action_delay.png").stat().st_size > 0
+    delay = {
+        (row["method"], float(row["level"])): float(row["mean"])
+        for row in _rows(with_delay / "robustness.csv")
+        if row["perturbation"] == "action_delay"
+    }
+    assert delay["mtc", 0.0] == pytest.approx(1.0) and delay["mtc", 3.0] == pytest.approx(1051 / 901)
+    kept = {(row["metric"], row["at"]): row for row in _rows(with_delay / "comparison.csv")}[
+        "robustness_retained", "action_delay, mean of perturbed levels"
+    ]
+    assert float(kept["mean"]) == pytest.approx(np.mean([(1050 + s) / (900 + s) for s in range(3)]))
     (tmp_path / "mtc_0" / "robustness_mass.csv").write_text((tmp_path / "mtc_0" / "robustness.csv").read_text())
     with pytest.raises(ValueError, match="has the mass sweep in both robustness.csv and robustness_mass.csv"):
         aggregate(tmp_path, out=tmp_path / "twice", reps=200)

@@ -43,6 +43,10 @@ def test_presets_fix_their_values_and_tasks_give_theirs():
     assert _config("algo=rpc").algo.bound_weight == 0.0
     assert _config("algo=mtc_noa").algo.bound_weight == 0.0
     assert _config("algo=mtc_noa").algo.history_length == 8
+    # the campaign's pinned code has no mtc_noa_fast_dual config and trains it with these overrides
+    assert _config("algo=mtc_noa_fast_dual").algo == _config(
+        "algo=mtc_noa", "algo.alpha_lr=1e-3", "algo.name=mtc_noa_fast_dual"
+    ).algo
     pixels = _config("env=dmc_pixels/finger_spin")
     assert (pixels.algo.history_length, pixels.algo.bound_weight, pixels.algo.target_bound) == (3, 1e-4, -10.0)
     assert pixels.network.latent_dim == 50 and pixels.replay.capacity == 100_000
@@ -107,7 +111,7 @@ def test_a_logger_whose_package_is_missing_is_refused():
 
 def test_group_choices_accept_sweeps_and_name_bad_options():
     check_group_choices(["algo=mtc,sac", "seed=0,1,2", "env=dmc/walker_walk", "algo=choice(mtc,sac)"])
-    with pytest.raises(ValueError, match="algo=mtc,sacc: unknown algo option 'sacc'; available algo options: .*mtc_noa, rpc, rpc_orig, sac"):
+    with pytest.raises(ValueError, match="algo=mtc,sacc: unknown algo option 'sacc'; available algo options: .*mtc_noa, mtc_noa_fast_dual, rpc, rpc_orig, sac"):
         check_group_choices(["algo=mtc,sacc"])
     with pytest.raises(ValueError, match="env=_state: unknown env option '_state'"):
         check_group_choices(["env=_state"])
