@@ -8,6 +8,7 @@ Every function writes one PNG and returns its path.
 from __future__ import annotations
 
 import os
+import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -350,7 +351,8 @@ def plot_frame_strips(
             axis.set_yticks([])
             if row == 0:
                 axis.set_title(f"step {steps[column]}", fontsize="small")
-        axes[row, 0].set_ylabel(method)
+        # a row is about 1.5 inches tall: a long label would run past it
+        axes[row, 0].set_ylabel("\n".join(textwrap.wrap(method, 14)), fontsize="small")
     return _save(figure, path)
 
 
