@@ -1,0 +1,12 @@
+- algo=mtc_noa
+- algo.alpha_lr=1e-3
+- algo.name=mtc_noa_fast_dual
+- algo.trained_positions=8
+- seed=1
+- env=dmc/walker_stand
+- network=small
+- precision=fp32
+- replay.capacity=100000
+- eval.interval_frames=10000
+- checkpoint.interval_frames=5000
+- collector.total_frames=100000
