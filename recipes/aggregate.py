@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike
 from omegaconf import OmegaConf
 
 from torchrl_mtc import metrics
-from torchrl_mtc.envs import PAPER_SWEEPS, RWRL_SWEEPS
+from torchrl_mtc.envs import SWEEPS
 from torchrl_mtc.evaluation import read_video_frames
 
 #: The paper's column order (Table 1: MTC, RPC, RPC-Orig, LZ-SAC, SPAC, SAC; the pixel table
@@ -39,10 +39,6 @@ METHOD_ORDER = (
     "mtc_fast_dual", "mtc_noa_fast_dual",
     "mtc_history", "sac_history",
 )
-
-#: Each sweep ``evaluate.py`` runs, by name: its clean (reference) level and its axis label.
-#: Meta-World's sweeps share the paper's names and references.
-SWEEPS = {**PAPER_SWEEPS, **RWRL_SWEEPS}
 
 
 def in_paper_order(methods) -> list[str]:
@@ -374,10 +370,11 @@ def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> SeedS
             )
             for method in methods
         }
+        task_label = tasks[0] if len(tasks) == 1 else f"{len(tasks)} tasks"
         metrics.plot_robustness_curves(
             levels, scores, out / f"robustness_{perturbation}.png", confidence=confidence,
             xlabel=sweep.label if sweep is not None else perturbation,
-            title=f"{tasks[0] if len(tasks) == 1 else f'{len(tasks)} tasks'}, {len(seeds)} seeds",
+            title=f"{task_label}, {len(seeds)} seeds",
         )
         summary += _interval_rows(
             scores, "level", levels, confidence, perturbation=perturbation, tasks=len(tasks), seeds=len(seeds)

@@ -15,7 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import EnvBase
 from torchrl.modules import ProbabilisticActor
 
-from torchrl_mtc.envs import PAPER_SWEEPS, RWRL_SWEEPS, PerturbationSweep, env_suite, make_env
+from torchrl_mtc.envs import PAPER_SWEEPS, SWEEPS, PerturbationSweep, env_suite, make_env
 from torchrl_mtc.metrics import (
     action_predictability,
     mean_confidence_interval,
@@ -55,8 +55,8 @@ def sweep_names(sweep: str) -> list[str]:
     Real-World RL suite's sweeps run one at a time)."""
     if sweep == ALL_SWEEPS:
         return list(PAPER_SWEEPS)
-    if sweep not in PAPER_SWEEPS and sweep not in RWRL_SWEEPS:
-        known = [*PAPER_SWEEPS, *RWRL_SWEEPS, ALL_SWEEPS]
+    if sweep not in SWEEPS:
+        known = [*SWEEPS, ALL_SWEEPS]
         raise ValueError(f"sweep={sweep!r} is unknown; choose one of {known}.")
     return [sweep]
 

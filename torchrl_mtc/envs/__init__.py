@@ -47,7 +47,13 @@ from torchrl_mtc.envs.scheduled_physics import (
     ScheduledPhysicsScaling,
 )
 from torchrl_mtc.envs.suites import ENV_SUITES, SUCCESS_KEY, EnvSuite, env_suite, make_env
-from torchrl_mtc.envs.sweeps import METAWORLD_SWEEPS, PAPER_SWEEPS, RWRL_SWEEPS, PerturbationSweep
+from torchrl_mtc.envs.sweeps import (
+    METAWORLD_SWEEPS,
+    PAPER_SWEEPS,
+    RWRL_SWEEPS,
+    SWEEPS,
+    PerturbationSweep,
+)
 
 __all__ = [
     "ENV_SUITES",
@@ -56,6 +62,7 @@ __all__ = [
     "PERTURBATION_TABLE",
     "RWRL_SWEEPS",
     "SUCCESS_KEY",
+    "SWEEPS",
     "ActionDelay",
     "ActionNoise",
     "ActuatorGearScaling",

@@ -17,8 +17,8 @@ from torchrl_mtc.envs.factory import apply_perturbations, make_dmc_env, make_gym
 from torchrl_mtc.envs.metaworld import SUCCESS_KEY, make_metaworld_env
 from torchrl_mtc.envs.sweeps import (
     METAWORLD_SWEEPS,
-    PAPER_SWEEPS,
     RWRL_SWEEPS,
+    SWEEPS,
     PerturbationSweep,
 )
 
@@ -89,11 +89,9 @@ def _gym(task: str, seed: int, *, domain: None, device: torch.device | str) -> T
     return make_gym_env(task, seed=seed, device=device)
 
 
-_SWEEPS = {**PAPER_SWEEPS, **RWRL_SWEEPS}
-
 ENV_SUITES: dict[str, EnvSuite] = {
-    "dmc": EnvSuite("dmc", _dmc, "observation", False, True, False, _SWEEPS),
-    "dmc_pixels": EnvSuite("dmc_pixels", _dmc_pixels, "pixels", True, True, False, _SWEEPS),
+    "dmc": EnvSuite("dmc", _dmc, "observation", False, True, False, SWEEPS),
+    "dmc_pixels": EnvSuite("dmc_pixels", _dmc_pixels, "pixels", True, True, False, SWEEPS),
     "metaworld": EnvSuite(
         "metaworld",
         _metaworld,
@@ -103,7 +101,7 @@ ENV_SUITES: dict[str, EnvSuite] = {
         True,
         {**METAWORLD_SWEEPS, **RWRL_SWEEPS},
     ),
-    "gym": EnvSuite("gym", _gym, "observation", False, False, False, _SWEEPS),
+    "gym": EnvSuite("gym", _gym, "observation", False, False, False, SWEEPS),
 }
 """DeepMind Control from states (flat float32 ``"observation"``) and from pixels (uint8 stacked
 frames under ``"pixels"``, PlaNet action repeat), Meta-World v3 (logs ``success``) and gymnasium

@@ -144,3 +144,7 @@ in [0.25, 1.75] during each episode with a standard deviation of 0.005, 0.01, 0.
 has levels of this package's choosing: the suite moves its physical parameters between
 episodes, not during them, and perturbs lengths rather than masses in its combined
 challenge."""
+
+SWEEPS: dict[str, PerturbationSweep] = {**PAPER_SWEEPS, **RWRL_SWEEPS}
+"""Every sweep by name, as DeepMind Control and gymnasium run them: the paper's and the
+Real-World RL suite's. Meta-World's differ only in action noise's levels, not its reference."""
