@@ -4,13 +4,14 @@
     python recipes/aggregate.py multirun/<time> --out results --reps 2000
     python recipes/aggregate.py multirun/<time> --paper docs/results/paper_table1.csv
     python recipes/aggregate.py multirun/<time> --frames 50000   # runs still training, at 50k
+    python recipes/aggregate.py multirun/<time> --baseline sac mtc   # an ablation against both
 
 Every folder under the sweep holding ``config.yaml`` and ``metrics.csv`` is a run; its
 ``robustness*.csv`` (the paper's sweeps and any single sweep evaluated beside them),
 ``compressibility.csv``, ``predictability.csv``, ``trajectory.csv`` and ``episode.mp4``
 (``evaluate.py``) are used when present. Runs are grouped by task and method (``algo.name``);
 runs trained with distractors count as their own task. Scores are compared over the seeds
-every method has on every task; ``comparison.csv`` sets each method against a baseline.
+every method has on every task; ``comparison.csv`` sets each method against each baseline.
 """
 
 from __future__ import annotations
@@ -625,38 +626,45 @@ def write_paper_comparison(
 
 
 def write_comparison(
-    samples: SeedSamples, out: Path, confidence: float, significance: float, baseline: str
+    samples: SeedSamples, out: Path, confidence: float, significance: float, baselines: Sequence[str]
 ) -> None:
-    """Every method against ``baseline``, metric by metric: ``comparison.csv`` and ``comparison.md``.
+    """Every method against each of ``baselines``, metric by metric: ``comparison.csv`` and ``comparison.md``.
 
     For each task, metric (:data:`BETTER`) and point of its curve, the seeds' mean and CI of
     both methods, Welch's t-test and a verdict (:func:`torchrl_mtc.metrics.compare_means`):
     ``better`` or ``worse`` where the intervals separate or the test's p-value is below
-    ``significance``, ``nothing separates`` otherwise. Methods need 2 seeds to be compared.
+    ``significance``, ``nothing separates`` otherwise. Methods need 2 seeds to be compared. A pair
+    is compared once: with baselines ``("sac", "mtc")``, ``mtc`` is set against ``sac`` and an
+    ablation against both, but ``sac`` is not set against ``mtc`` again.
     """
     rows = []
     for (task, metric, where), by_method in samples.items():
-        if len(by_method.get(baseline, ())) < 2:
-            continue
-        for method in in_paper_order(set(by_method) - {baseline}):
-            if len(by_method[method]) < 2:
-                _note(f"{method} is not compared on {task} {metric} ({where}): it has one seed")
+        compared: set[frozenset[str]] = set()
+        for baseline in baselines:
+            if len(by_method.get(baseline, ())) < 2:
                 continue
-            result = metrics.compare_means(by_method[method], by_method[baseline], confidence, significance)
-            higher = result.mean > result.baseline_mean
-            verdict = (
-                ("better" if higher == (BETTER[metric] == "higher") else "worse")
-                if result.separates else "nothing separates"
-            )
-            rows.append({
-                "task": task, "metric": metric, "at": where, "better": BETTER[metric], "method": method,
-                "mean": result.mean, "ci": result.ci, "seeds": len(by_method[method]), "baseline": baseline,
-                "baseline_mean": result.baseline_mean, "baseline_ci": result.baseline_ci,
-                "baseline_seeds": len(by_method[baseline]), "welch_t": result.t, "welch_dof": result.dof,
-                "welch_p": result.p_value, "intervals_separate": result.intervals_separate, "verdict": verdict,
-            })
+            for method in in_paper_order(set(by_method) - {baseline}):
+                if frozenset((method, baseline)) in compared:
+                    continue
+                compared.add(frozenset((method, baseline)))
+                if len(by_method[method]) < 2:
+                    _note(f"{method} is not compared on {task} {metric} ({where}): it has one seed")
+                    continue
+                result = metrics.compare_means(by_method[method], by_method[baseline], confidence, significance)
+                higher = result.mean > result.baseline_mean
+                verdict = (
+                    ("better" if higher == (BETTER[metric] == "higher") else "worse")
+                    if result.separates else "nothing separates"
+                )
+                rows.append({
+                    "task": task, "metric": metric, "at": where, "better": BETTER[metric], "method": method,
+                    "mean": result.mean, "ci": result.ci, "seeds": len(by_method[method]), "baseline": baseline,
+                    "baseline_mean": result.baseline_mean, "baseline_ci": result.baseline_ci,
+                    "baseline_seeds": len(by_method[baseline]), "welch_t": result.t, "welch_dof": result.dof,
+                    "welch_p": result.p_value, "intervals_separate": result.intervals_separate, "verdict": verdict,
+                })
     if not rows:
-        _note(f"no comparison.csv: it needs {baseline} and another method with 2 seeds each on a metric")
+        _note(f"no comparison.csv: it needs one of {list(baselines)} and another method with 2 seeds each on a metric")
         return
     _write_csv(out / "comparison.csv", rows, list(rows[0]))
     lines = [
@@ -726,7 +734,7 @@ def aggregate(
     trajectory_steps: int = 250,
     frames: int | None = None,
     dual_only: bool = False,
-    baseline: str = "sac",
+    baselines: Sequence[str] | None = None,
     significance: float = 0.1,
 ) -> Path:
     """Writes every table and figure of the runs under ``root`` into ``out`` (``root/aggregate``).
@@ -738,11 +746,13 @@ def aggregate(
     robustness, compressibility, predictability and video files of ``evaluate.py`` belong to each
     run's latest policy, so they are left out then.
 
-    ``comparison.csv`` sets every method against ``baseline`` on each metric
-    (:func:`write_comparison`, Welch's test at ``significance``).
+    ``comparison.csv`` sets every method against each of ``baselines`` on each metric
+    (:func:`write_comparison`, Welch's test at ``significance``); by default against ``sac``,
+    where the runs have it.
 
     Raises:
-        ValueError: when ``root`` holds no run, or ``paper`` lacks a column.
+        ValueError: when ``root`` holds no run, ``baselines`` names a method no run has, or
+            ``paper`` lacks a column.
     """
     out = out or root / "aggregate"
     if dual_only:
@@ -755,6 +765,10 @@ def aggregate(
         raise ValueError(
             f"{root} holds no training run{evaluated} (a folder with config.yaml and metrics.csv)."
         )
+    methods = {r.method for r in runs}
+    unknown = [name for name in baselines or () if name not in methods]
+    if unknown:
+        raise ValueError(f"baselines {unknown} are no method of the runs under {root}: they have {in_paper_order(methods)}.")
     out.mkdir(parents=True, exist_ok=True)
     final_frames = _frames_of(runs)
     tasks, scores = write_results_table(runs, out, confidence, final_frames)
@@ -775,7 +789,7 @@ def aggregate(
         write_episodes(runs, out, frame_steps, trajectory_steps)
     else:
         _note(f"at {frames} frames: robustness, compressibility and videos left out")
-    write_comparison(samples, out, confidence, significance, baseline)
+    write_comparison(samples, out, confidence, significance, baselines or ("sac",))
     return out
 
 
@@ -802,7 +816,10 @@ def main(argv: Sequence[str] | None = None) -> None:
         "--dual-only", action="store_true",
         help="only the dual's files (dual.csv, dual_rates.csv, dual.png) of every run's training log",
     )
-    parser.add_argument("--baseline", help="the method comparison.csv sets the others against (sac)")
+    parser.add_argument(
+        "--baseline", dest="baselines", nargs="+",
+        help="the methods comparison.csv sets the others against, each pair once (sac)",
+    )
     parser.add_argument("--significance", type=float, help="level of comparison.csv's Welch tests (0.1)")
     out = aggregate(**vars(parser.parse_args(argv)))
     print(f"aggregate written to {out}")

@@ -372,7 +372,7 @@ def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
     paper = tmp_path / "paper.csv"
     paper.write_text("task,method,mean,ci,seeds,steps\nwalker_stand,mtc,983,2,20,1000000\n")
     out = aggregate(
-        tmp_path, reps=200, paper=paper, frame_steps=(0, 5), trajectory_steps=4, baseline="lz_sac"
+        tmp_path, reps=200, paper=paper, frame_steps=(0, 5), trajectory_steps=4, baselines=("lz_sac",)
     )
     assert (out / "results_table.md").read_text().splitlines()[0] == "| Task | mtc | lz_sac |"  # the paper's order, not alphabetical
     for name in (
@@ -452,9 +452,11 @@ def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
             "task,method,seed,perturbation,level,episode,return\n"
             + "".join(f"walker_stand,{method},{seed},action_delay,{level},0,{900 + 50 * level + int(seed)}\n" for level in (0, 3))
         )
+    # both methods as baselines: the pair is compared once, against the first
     with_delay = aggregate(
-        tmp_path, out=tmp_path / "with_delay", reps=200, frame_steps=(0, 5), baseline="lz_sac"
+        tmp_path, out=tmp_path / "with_delay", reps=200, frame_steps=(0, 5), baselines=("lz_sac", "mtc")
     )
+    assert {(row["method"], row["baseline"]) for row in _rows(with_delay / "comparison.csv")} == {("mtc", "lz_sac")}
     assert {row["perturbation"] for row in _rows(with_delay / "robustness.csv")} == {"mass", "action_delay"}
     assert (with_delay / "robustness_action_delay.png").stat().st_size > 0
     delay = {
@@ -470,6 +472,26 @@ def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
     (tmp_path / "mtc_0" / "robustness_mass.csv").write_text((tmp_path / "mtc_0" / "robustness.csv").read_text())
     with pytest.raises(ValueError, match="has the mass sweep in both robustness.csv and robustness_mass.csv"):
         aggregate(tmp_path, out=tmp_path / "twice", reps=200)
+    with pytest.raises(ValueError, match=r"baselines \['mtc_noa'\] are no method of the runs .* they have \['mtc', 'lz_sac'\]"):
+        aggregate(tmp_path, out=tmp_path / "no_such_baseline", reps=200, baselines=("lz_sac", "mtc_noa"))
+
+
+def test_comparison_sets_an_ablation_against_each_baseline(tmp_path: Path) -> None:
+    sys.path.insert(0, str(RECIPES))
+    try:
+        from aggregate import write_comparison
+    finally:
+        sys.path.remove(str(RECIPES))
+    returns = {"sac": [500.0, 520.0, 510.0], "mtc": [800.0, 810.0, 790.0], "mtc_noa": [805.0, 600.0, 900.0]}
+    write_comparison(
+        {("walker_stand", "final_return", "last evaluation"): returns}, tmp_path, 0.9, 0.1, ("sac", "mtc")
+    )
+    rows = {(row["method"], row["baseline"]): row for row in _rows(tmp_path / "comparison.csv")}
+    assert sorted(rows) == [("mtc", "sac"), ("mtc_noa", "mtc"), ("mtc_noa", "sac")]  # not sac against mtc again
+    assert rows["mtc", "sac"]["verdict"] == "better"
+    assert float(rows["mtc_noa", "mtc"]["baseline_mean"]) == pytest.approx(800.0)
+    assert rows["mtc_noa", "mtc"]["verdict"] == "nothing separates"
+    assert "| mtc_noa: 768 ± " in (tmp_path / "comparison.md").read_text()
 
 
 def test_aggregate_shows_the_dual_of_each_schedule(tmp_path: Path) -> None:
