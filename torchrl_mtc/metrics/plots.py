@@ -8,7 +8,7 @@ Every function writes one PNG and returns its path.
 from __future__ import annotations
 
 import os
-import textwrap
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -302,6 +302,26 @@ def plot_learning_curves(
     return plot_interval_curves(frames, returns, path, confidence, "frames", ylabel, title)
 
 
+def _wrap_label(label: str, width: int) -> str:
+    """``label`` in lines of at most ``width`` characters where its pieces allow, broken at spaces
+    and after underscores, so that a method name is split between its words rather than inside one.
+
+    Examples:
+        >>> print(_wrap_label("mtc_noa_fast_dual seed 0", 14))
+        mtc_noa_fast_
+        dual seed 0
+    """
+    lines, line = [], ""
+    for word in label.split():
+        for index, piece in enumerate(re.findall(r"[^_]*_|[^_]+", word)):
+            joined = f"{line} {piece}" if index == 0 and line else line + piece
+            if line and len(joined) > width:
+                lines.append(line)
+                joined = piece
+            line = joined
+    return "\n".join(lines + [line])
+
+
 def plot_frame_strips(
     frames: Mapping[str, ArrayLike],
     path: str | os.PathLike,
@@ -352,7 +372,7 @@ def plot_frame_strips(
             if row == 0:
                 axis.set_title(f"step {steps[column]}", fontsize="small")
         # a row is about 1.5 inches tall: a long label would run past it
-        axes[row, 0].set_ylabel("\n".join(textwrap.wrap(method, 14)), fontsize="small")
+        axes[row, 0].set_ylabel(_wrap_label(method, 14), fontsize="small")
     return _save(figure, path)
 
 
