@@ -768,7 +768,9 @@ def aggregate(
     methods = {r.method for r in runs}
     unknown = [name for name in baselines or () if name not in methods]
     if unknown:
-        raise ValueError(f"baselines {unknown} are no method of the runs under {root}: they have {in_paper_order(methods)}.")
+        raise ValueError(
+            f"--baseline {unknown}: no run under {root} has that method; their methods are {in_paper_order(methods)}."
+        )
     out.mkdir(parents=True, exist_ok=True)
     final_frames = _frames_of(runs)
     tasks, scores = write_results_table(runs, out, confidence, final_frames)

@@ -472,7 +472,7 @@ def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
     (tmp_path / "mtc_0" / "robustness_mass.csv").write_text((tmp_path / "mtc_0" / "robustness.csv").read_text())
     with pytest.raises(ValueError, match="has the mass sweep in both robustness.csv and robustness_mass.csv"):
         aggregate(tmp_path, out=tmp_path / "twice", reps=200)
-    with pytest.raises(ValueError, match=r"baselines \['mtc_noa'\] are no method of the runs .* they have \['mtc', 'lz_sac'\]"):
+    with pytest.raises(ValueError, match=r"--baseline \['mtc_noa'\]: no run under .* has that method; their methods are \['mtc', 'lz_sac'\]"):
         aggregate(tmp_path, out=tmp_path / "no_such_baseline", reps=200, baselines=("lz_sac", "mtc_noa"))
 
 
