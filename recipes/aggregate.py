@@ -21,7 +21,7 @@ import csv
 import re
 import sys
 from collections import defaultdict
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -625,6 +625,22 @@ def write_paper_comparison(
     (out / "paper_comparison.md").write_text("\n".join(lines) + "\n")
 
 
+def _comparison_pairs(methods: Collection[str], baselines: Sequence[str]) -> list[tuple[str, str]]:
+    """``(method, baseline)`` for each of ``baselines`` among ``methods`` and every other method,
+    in the paper's order, each pair once: the first baseline named takes it.
+
+    Examples:
+        >>> _comparison_pairs({"sac", "mtc", "mtc_noa"}, ["sac", "mtc"])
+        [('mtc', 'sac'), ('mtc_noa', 'sac'), ('mtc_noa', 'mtc')]
+    """
+    pairs: list[tuple[str, str]] = []
+    for baseline in (name for name in baselines if name in methods):
+        for method in in_paper_order(set(methods) - {baseline}):
+            if (method, baseline) not in pairs and (baseline, method) not in pairs:
+                pairs.append((method, baseline))
+    return pairs
+
+
 def write_comparison(
     samples: SeedSamples, out: Path, confidence: float, significance: float, baselines: Sequence[str]
 ) -> None:
@@ -634,35 +650,29 @@ def write_comparison(
     both methods, Welch's t-test and a verdict (:func:`torchrl_mtc.metrics.compare_means`):
     ``better`` or ``worse`` where the intervals separate or the test's p-value is below
     ``significance``, ``nothing separates`` otherwise. Methods need 2 seeds to be compared. A pair
-    is compared once: with baselines ``("sac", "mtc")``, ``mtc`` is set against ``sac`` and an
-    ablation against both, but ``sac`` is not set against ``mtc`` again.
+    is compared once (:func:`_comparison_pairs`): with baselines ``("sac", "mtc")``, ``mtc`` is set
+    against ``sac`` and an ablation against both, but ``sac`` is not set against ``mtc`` again.
     """
     rows = []
     for (task, metric, where), by_method in samples.items():
-        compared: set[frozenset[str]] = set()
-        for baseline in baselines:
-            if len(by_method.get(baseline, ())) < 2:
+        with_seeds = [name for name in baselines if len(by_method.get(name, ())) >= 2]
+        for method, baseline in _comparison_pairs(by_method, with_seeds):
+            if len(by_method[method]) < 2:
+                _note(f"{method} is not compared on {task} {metric} ({where}): it has one seed")
                 continue
-            for method in in_paper_order(set(by_method) - {baseline}):
-                if frozenset((method, baseline)) in compared:
-                    continue
-                compared.add(frozenset((method, baseline)))
-                if len(by_method[method]) < 2:
-                    _note(f"{method} is not compared on {task} {metric} ({where}): it has one seed")
-                    continue
-                result = metrics.compare_means(by_method[method], by_method[baseline], confidence, significance)
-                higher = result.mean > result.baseline_mean
-                verdict = (
-                    ("better" if higher == (BETTER[metric] == "higher") else "worse")
-                    if result.separates else "nothing separates"
-                )
-                rows.append({
-                    "task": task, "metric": metric, "at": where, "better": BETTER[metric], "method": method,
-                    "mean": result.mean, "ci": result.ci, "seeds": len(by_method[method]), "baseline": baseline,
-                    "baseline_mean": result.baseline_mean, "baseline_ci": result.baseline_ci,
-                    "baseline_seeds": len(by_method[baseline]), "welch_t": result.t, "welch_dof": result.dof,
-                    "welch_p": result.p_value, "intervals_separate": result.intervals_separate, "verdict": verdict,
-                })
+            result = metrics.compare_means(by_method[method], by_method[baseline], confidence, significance)
+            higher = result.mean > result.baseline_mean
+            verdict = (
+                ("better" if higher == (BETTER[metric] == "higher") else "worse")
+                if result.separates else "nothing separates"
+            )
+            rows.append({
+                "task": task, "metric": metric, "at": where, "better": BETTER[metric], "method": method,
+                "mean": result.mean, "ci": result.ci, "seeds": len(by_method[method]), "baseline": baseline,
+                "baseline_mean": result.baseline_mean, "baseline_ci": result.baseline_ci,
+                "baseline_seeds": len(by_method[baseline]), "welch_t": result.t, "welch_dof": result.dof,
+                "welch_p": result.p_value, "intervals_separate": result.intervals_separate, "verdict": verdict,
+            })
     if not rows:
         _note(f"no comparison.csv: it needs one of {list(baselines)} and another method with 2 seeds each on a metric")
         return
