@@ -26,6 +26,11 @@ from torchrl_mtc.metrics import mean_confidence_interval
 
 ROOT = Path(__file__).resolve().parents[1]
 RECIPES = ROOT / "recipes"
+sys.path.insert(0, str(RECIPES))
+from aggregate import aggregate, write_comparison  # noqa: E402
+from evaluate_utils import check_observation, check_settings, load_run, make_env_fn, sweep_names  # noqa: E402
+
+sys.path.remove(str(RECIPES))
 TINY = [
     *TINY_RECIPE_OVERRIDES,
     "algo.history_length=2",
@@ -221,18 +226,6 @@ def test_evaluate_from_checkpoint_matches_policy_file(trained_run: Path, tmp_pat
 
 
 def test_evaluate_rejects_bad_inputs(trained_run: Path, tmp_path: Path) -> None:
-    sys.path.insert(0, str(RECIPES))
-    try:
-        from evaluate_utils import (
-            check_observation,
-            check_settings,
-            load_run,
-            make_env_fn,
-            sweep_names,
-        )
-    finally:
-        sys.path.remove(str(RECIPES))
-
     with pytest.raises(ValueError, match=r"sweep='wind' is unknown.*'mass'.*'all'"):
         sweep_names("wind")
     (tmp_path / "empty").mkdir()
@@ -323,12 +316,6 @@ def test_submitit_local_multirun_then_aggregate(tmp_path: Path) -> None:
 
 
 def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
-    sys.path.insert(0, str(RECIPES))
-    try:
-        from aggregate import aggregate
-    finally:
-        sys.path.remove(str(RECIPES))
-
     import imageio.v2 as imageio
 
     for method, quality in (("lz_sac", 0.8), ("mtc", 1.0)):
@@ -477,11 +464,6 @@ def test_aggregate_figures_from_evaluated_runs(tmp_path: Path) -> None:
 
 
 def test_comparison_sets_an_ablation_against_each_baseline(tmp_path: Path) -> None:
-    sys.path.insert(0, str(RECIPES))
-    try:
-        from aggregate import write_comparison
-    finally:
-        sys.path.remove(str(RECIPES))
     returns = {"sac": [500.0, 520.0, 510.0], "mtc": [800.0, 810.0, 790.0], "mtc_noa": [805.0, 600.0, 900.0]}
     write_comparison(
         {("walker_stand", "final_return", "last evaluation"): returns}, tmp_path, 0.9, 0.1, ("sac", "mtc")
@@ -495,12 +477,6 @@ def test_comparison_sets_an_ablation_against_each_baseline(tmp_path: Path) -> No
 
 
 def test_aggregate_shows_the_dual_of_each_schedule(tmp_path: Path) -> None:
-    sys.path.insert(0, str(RECIPES))
-    try:
-        from aggregate import aggregate
-    finally:
-        sys.path.remove(str(RECIPES))
-
     schedules = {"mtc": 1e-4, "mtc_fast_dual": 1e-3, "mtc_noa_fast_dual": 1e-3}
     for method, alpha_lr in schedules.items():
         for seed in (0,) if method == "mtc_noa_fast_dual" else (0, 1):  # a method that has just begun
