@@ -2,6 +2,7 @@ import bz2
 import doctest
 import importlib
 import io
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,13 +12,17 @@ from scipy import stats
 from torchrl_mtc.metrics import (
     IntervalEstimate,
     action_predictability,
+    benjamini_hochberg,
     compare_means,
     compressed_size,
+    difference_interval,
+    holm,
     interquartile_mean,
     mean_confidence_interval,
     normalise_by_best_mean,
     normalise_by_largest,
     performance_profiles,
+    permutation_test,
     plot_frame_strips,
     plot_interval_curves,
     plot_interval_estimates,
@@ -31,6 +36,7 @@ from torchrl_mtc.metrics import (
 )
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
 
 
 @pytest.fixture
@@ -73,6 +79,21 @@ class TestCompressibility:
         as_float32 = compressed_size(states.astype(np.float32), actions.astype(np.float32))
         assert as_float32 == compressed_size(states, actions)
         assert compressed_size(states, actions, dtype=np.float32) != as_float32
+
+    def test_size_ignores_memory_order(self, rng):
+        states, actions = rng.uniform(-1, 1, (1000, 9)), rng.uniform(-1, 1, (1000, 2))
+        row_major = compressed_size(states, actions)
+        assert compressed_size(np.asfortranarray(states), np.asfortranarray(actions)) == row_major
+
+    def test_trajectory_read_back_by_pandas_gives_its_logged_size(self):
+        pandas = pytest.importorskip("pandas")
+        run = RESULTS / "walker_stand" / "runs" / "walker_stand_mtc_fast_dual_seed0"
+        frame = pandas.read_csv(run / "trajectory.csv")
+        states = frame.filter(regex=r"^state_").to_numpy()
+        actions = frame.filter(regex=r"^action_").to_numpy()
+        assert not states.flags.c_contiguous  # what pandas gives: column-major
+        logged = pandas.read_csv(run / "compressibility.csv").query("trajectory == 0")
+        assert compressed_size(states, actions) == int(logged["compressed_bytes"].item()) == 4888
 
     def test_torch_input_and_batches(self, rng):
         states, actions = rng.normal(size=(3, 200, 5)), rng.normal(size=(3, 200, 2))
@@ -243,6 +264,62 @@ class TestStatistics:
         )
         with pytest.raises(ValueError, match="got 1 task names for 2 tasks"):
             results_table_markdown(scores, ["Finger Spin"])
+
+
+class TestConfirmatoryStatistics:
+    @pytest.mark.parametrize("alternative", ["greater", "less", "two-sided"])
+    def test_exact_permutation_test_matches_scipy(self, rng, alternative):
+        a, b = rng.normal(1.0, 1.0, 5), rng.normal(0.0, 1.0, 5)
+        ours = permutation_test(a, b, alternative=alternative)
+        theirs = stats.permutation_test(
+            (a, b), lambda x, y: x.mean() - y.mean(), permutation_type="independent",
+            alternative=alternative, n_resamples=np.inf,
+        )
+        assert ours.exact and ours.splits == 252
+        assert ours.difference == pytest.approx(a.mean() - b.mean())
+        assert ours.p_value == pytest.approx(theirs.pvalue)
+
+    def test_smallest_p_of_five_against_five_is_one_in_252(self):
+        result = permutation_test([6.0, 7.0, 8.0, 9.0, 10.0], [1.0, 2.0, 3.0, 4.0, 5.0], alternative="greater")
+        assert result.p_value == pytest.approx(1 / 252)
+        assert permutation_test([6.0, 7.0, 8.0, 9.0, 10.0], [1.0, 2.0, 3.0, 4.0, 5.0], alternative="less").p_value == 1.0
+
+    def test_monte_carlo_beyond_max_splits(self, rng):
+        a, b = rng.normal(0.5, 1.0, 8), rng.normal(0.0, 1.0, 8)
+        exact = permutation_test(a, b, alternative="greater")
+        sampled = permutation_test(a, b, alternative="greater", max_splits=5000, seed=1)
+        assert exact.exact and exact.splits == 12870
+        assert not sampled.exact and sampled.splits == 5000
+        assert sampled.p_value == pytest.approx(exact.p_value, abs=0.02)
+        assert sampled == permutation_test(a, b, alternative="greater", max_splits=5000, seed=1)
+
+    def test_difference_interval_is_welchs(self, rng):
+        a, b = rng.normal(1.0, 2.0, 4), rng.normal(0.0, 1.0, 6)
+        interval = difference_interval(a, b, confidence=0.9)
+        welch = stats.ttest_ind(a, b, equal_var=False).confidence_interval(0.9)
+        assert (interval.lower, interval.upper) == pytest.approx((welch.low, welch.high))
+        assert difference_interval([1.0, 1.0], [0.0, 0.0]) == IntervalEstimate(1.0, 1.0, 1.0)
+
+    def test_holm_and_benjamini_hochberg(self):
+        p = np.array([0.04, 0.001, np.nan, 0.03, 0.2])
+        np.testing.assert_allclose(holm(p), [0.09, 0.004, np.nan, 0.09, 0.2])
+        adjusted = benjamini_hochberg(p)
+        assert np.isnan(adjusted[2])
+        np.testing.assert_allclose(adjusted[~np.isnan(p)], stats.false_discovery_control(p[~np.isnan(p)]))
+
+    @pytest.mark.parametrize(
+        "call, match",
+        [
+            (lambda: permutation_test([1.0], [1.0, 2.0]), "samples needs at least 2 values, got 1"),
+            (lambda: permutation_test([1.0, 2.0], [1.0, 2.0], alternative="up"), "alternative must be"),
+            (lambda: permutation_test([1.0, 2.0], [1.0, 2.0], max_splits=0), "max_splits must be a positive"),
+            (lambda: difference_interval([1.0, 2.0], [1.0, 2.0], confidence=1.5), r"confidence must be in \(0, 1\)"),
+            (lambda: holm([0.5, 1.5]), r"p-values must be in \[0, 1\]"),
+        ],
+    )
+    def test_bad_inputs(self, call, match):
+        with pytest.raises(ValueError, match=match):
+            call()
 
 
 class TestPlots:

@@ -42,7 +42,8 @@ def compressed_size(
 
     The trajectory ``x = concat([states, actions], axis=-1)`` of shape
     ``[T, obs_dim + act_dim]`` is cast to ``dtype``, rounded with
-    ``numpy.round(x, decimals)``, written with ``numpy.save`` into an in-memory buffer
+    ``numpy.round(x, decimals)``, written row-major (C order, the paper's ``[T, dim]``
+    layout, whatever the inputs' memory order) with ``numpy.save`` into an in-memory buffer
     and compressed with ``bz2.compress`` (level 9); the result is
     ``len(bz2.compress(npy_bytes))``.
 
@@ -78,7 +79,8 @@ def compressed_size(
         )
     if not np.issubdtype(np.dtype(dtype), np.floating):
         raise ValueError(f"dtype must be a floating dtype, got {np.dtype(dtype)}.")
-    trajectory = np.concatenate([states, actions], axis=1).astype(dtype)
+    # np.save keeps the memory order, and a column-major array (pandas' to_numpy) gives other bytes
+    trajectory = np.ascontiguousarray(np.concatenate([states, actions], axis=1), dtype=dtype)
     buffer = io.BytesIO()
     np.save(buffer, np.round(trajectory, decimals), allow_pickle=False)
     return len(bz2.compress(buffer.getvalue()))

@@ -13,8 +13,10 @@ All functions take ``{method: array}`` mappings with arrays ``[num_seeds, num_ta
 from __future__ import annotations
 
 import contextlib
+import itertools
+import math
 from collections.abc import Iterator, Mapping, Sequence
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -26,11 +28,16 @@ __all__ = [
     "IntervalEstimate",
     "MeanComparison",
     "PerformanceProfile",
+    "PermutationTest",
+    "benjamini_hochberg",
     "compare_means",
+    "difference_interval",
+    "holm",
     "interquartile_mean",
     "mean_confidence_interval",
     "normalise_by_best_mean",
     "performance_profiles",
+    "permutation_test",
     "results_table_markdown",
 ]
 
@@ -58,6 +65,17 @@ class MeanComparison(NamedTuple):
     intervals_separate: bool
     #: whether the intervals separate or Welch's p-value is below the significance level
     separates: bool
+
+
+class PermutationTest(NamedTuple):
+    """The difference of two means and its permutation test."""
+
+    #: ``mean(samples) - mean(baseline)``
+    difference: float
+    p_value: float
+    #: relabellings the p-value counts over: every split when ``exact``, else Monte Carlo draws
+    splits: int
+    exact: bool
 
 
 class PerformanceProfile(NamedTuple):
@@ -153,6 +171,137 @@ def compare_means(
         float(mean), float(ci), float(baseline_mean), float(baseline_ci), t, dof, p_value,
         intervals_separate, intervals_separate or bool(p_value < significance),
     )
+
+
+def difference_interval(samples: ArrayLike, baseline: ArrayLike, confidence: float = 0.9) -> IntervalEstimate:
+    """The difference of two means, ``m_a - m_b``, with its Welch confidence interval.
+
+    The interval is ``m_a - m_b +/- t_{(1 + confidence) / 2, nu} * sqrt(s_a^2 / n_a + s_b^2 / n_b)``
+    with the Welch-Satterthwaite degrees of freedom ``nu``, the interval of Welch's test in
+    :func:`compare_means`: it excludes 0 exactly where that two-sided test rejects at
+    ``1 - confidence``. Where both samples are constant the interval is the point.
+
+    Examples:
+        >>> interval = difference_interval([10.0, 11.0, 12.0], [1.0, 2.0, 3.0])
+        >>> interval.point, round(interval.lower, 3), round(interval.upper, 3)
+        (9.0, 7.259, 10.741)
+    """
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}.")
+    a, b = (_two_or_more(x, name) for x, name in ((samples, "samples"), (baseline, "baseline")))
+    difference = float(a.mean() - b.mean())
+    variances = np.array([a.var(ddof=1) / a.size, b.var(ddof=1) / b.size])
+    if variances.sum() == 0.0:
+        return IntervalEstimate(difference, difference, difference)
+    dof = variances.sum() ** 2 / np.sum(variances**2 / np.array([a.size - 1, b.size - 1]))
+    half_width = float(stats.t.ppf((1.0 + confidence) / 2.0, df=dof) * np.sqrt(variances.sum()))
+    return IntervalEstimate(difference, difference - half_width, difference + half_width)
+
+
+def permutation_test(
+    samples: ArrayLike,
+    baseline: ArrayLike,
+    alternative: Literal["two-sided", "greater", "less"] = "two-sided",
+    max_splits: int = 1_000_000,
+    seed: int = 0,
+) -> PermutationTest:
+    """Permutation test of ``mean(samples) - mean(baseline)`` (independent runs).
+
+    The statistic is the difference of means. Under the null hypothesis every split of the pooled
+    ``n_a + n_b`` values into groups of ``n_a`` and ``n_b`` is as likely; the p-value is the
+    fraction of splits whose difference is at least as extreme as the observed one: ``>=`` for
+    ``alternative="greater"``, ``<=`` for ``"less"``, ``|d| >= |d_obs|`` for ``"two-sided"``. When
+    there are at most ``max_splits`` splits (``C(n_a + n_b, n_a)``: 252 for 5 against 5, whose
+    smallest p is 1/252) all are counted and the test is exact; otherwise ``max_splits`` random
+    splits from a generator seeded with ``seed`` are drawn and ``p = (1 + k) / (1 + max_splits)``.
+
+    Examples:
+        >>> result = permutation_test([10.0, 11.0, 12.0], [1.0, 2.0, 3.0], alternative="greater")
+        >>> result.difference, result.p_value, result.splits, result.exact
+        (9.0, 0.05, 20, True)
+        >>> permutation_test([10.0, 11.0, 12.0], [1.0, 2.0, 3.0]).p_value
+        0.1
+    """
+    if alternative not in ("two-sided", "greater", "less"):
+        raise ValueError(f"alternative must be 'two-sided', 'greater' or 'less', got {alternative!r}.")
+    if max_splits < 1:
+        raise ValueError(f"max_splits must be a positive integer, got {max_splits}.")
+    a, b = (_two_or_more(x, name) for x, name in ((samples, "samples"), (baseline, "baseline")))
+    pooled = np.concatenate([a, b])
+    total = math.comb(pooled.size, a.size)
+    exact = total <= max_splits
+    if exact:
+        chosen = np.zeros((total, pooled.size), dtype=bool)
+        for row, indices in enumerate(itertools.combinations(range(pooled.size), a.size)):
+            chosen[row, list(indices)] = True
+    else:
+        ranks = np.random.default_rng(seed).random((max_splits, pooled.size)).argsort(axis=1)
+        chosen = ranks < a.size
+    sums = chosen.astype(np.float64) @ pooled
+    differences = sums / a.size - (pooled.sum() - sums) / b.size
+    observed = float(a.mean() - b.mean())
+    # the observed split recomputed through the matrix product may differ in its last bits
+    tolerance = 1e-9 * max(1.0, float(np.abs(pooled).max()))
+    if alternative == "greater":
+        extreme = differences >= observed - tolerance
+    elif alternative == "less":
+        extreme = differences <= observed + tolerance
+    else:
+        extreme = np.abs(differences) >= abs(observed) - tolerance
+    count = int(extreme.sum())
+    p_value = count / total if exact else (1 + count) / (1 + max_splits)
+    return PermutationTest(observed, float(p_value), total if exact else max_splits, exact)
+
+
+def holm(p_values: ArrayLike) -> np.ndarray:
+    """Holm's step-down adjustment of a family of p-values (family-wise error control).
+
+    With the ``m`` p-values sorted, ``p_(1) <= ... <= p_(m)``, the adjusted ``p_(i)`` is
+    ``max_{j <= i} min(1, (m - j + 1) p_(j))``; returned in the input's order. NaN p-values are
+    left out of the family and stay NaN.
+
+    Examples:
+        >>> holm([0.01, 0.04, 0.03]).tolist()
+        [0.03, 0.06, 0.06]
+    """
+    return _adjust(p_values, lambda p, m: np.maximum.accumulate(np.minimum(1.0, (m - np.arange(m)) * p)))
+
+
+def benjamini_hochberg(p_values: ArrayLike) -> np.ndarray:
+    """The Benjamini-Hochberg adjustment of a family of p-values (false-discovery-rate control).
+
+    With the ``m`` p-values sorted, the adjusted ``p_(i)`` is ``min_{j >= i} min(1, m p_(j) / j)``;
+    returned in the input's order. NaN p-values are left out of the family and stay NaN.
+
+    Examples:
+        >>> benjamini_hochberg([0.01, 0.04, 0.03]).tolist()
+        [0.03, 0.04, 0.04]
+    """
+    def step_up(p: np.ndarray, m: int) -> np.ndarray:
+        return np.minimum.accumulate(np.minimum(1.0, m * p / np.arange(1, m + 1))[::-1])[::-1]
+
+    return _adjust(p_values, step_up)
+
+
+def _adjust(p_values: ArrayLike, adjust_sorted) -> np.ndarray:
+    """Applies ``adjust_sorted(sorted_p, m)`` to the non-NaN p-values, in the input's order."""
+    p_values = to_numpy(p_values).astype(np.float64).ravel()
+    valid = ~np.isnan(p_values)
+    if np.any((p_values[valid] < 0.0) | (p_values[valid] > 1.0)):
+        raise ValueError(f"p-values must be in [0, 1], got {p_values.tolist()}.")
+    adjusted = np.full_like(p_values, np.nan)
+    order = np.argsort(p_values[valid], kind="stable")
+    family = np.empty(order.size)
+    family[order] = adjust_sorted(p_values[valid][order], order.size)
+    adjusted[valid] = family
+    return adjusted
+
+
+def _two_or_more(values: ArrayLike, name: str) -> np.ndarray:
+    values = to_numpy(values).astype(np.float64).ravel()
+    if values.size < 2:
+        raise ValueError(f"{name} needs at least 2 values, got {values.size}.")
+    return values
 
 
 def normalise_by_best_mean(scores: Mapping[str, ArrayLike]) -> dict[str, np.ndarray]:
