@@ -5,6 +5,7 @@
     python recipes/aggregate.py multirun/<time> --paper docs/results/paper_table1.csv
     python recipes/aggregate.py multirun/<time> --frames 50000   # runs still training, at 50k
     python recipes/aggregate.py multirun/<time> --baseline sac mtc   # an ablation against both
+    python recipes/aggregate.py runs --preregistered docs/results/walker_stand/preregistered.yaml
 
 Every folder under the sweep holding ``config.yaml`` and ``metrics.csv`` is a run; its
 ``robustness*.csv`` (the paper's sweeps and any single sweep evaluated beside them),
@@ -12,6 +13,8 @@ Every folder under the sweep holding ``config.yaml`` and ``metrics.csv`` is a ru
 (``evaluate.py``) are used when present. Runs are grouped by task and method (``algo.name``);
 runs trained with distractors count as their own task. Scores are compared over the seeds
 every method has on every task; ``comparison.csv`` sets each method against each baseline.
+``--preregistered`` adds ``confirmation.csv`` / ``.md``: the hypotheses of that file tested on its
+seeds only (:func:`write_confirmation`).
 """
 
 from __future__ import annotations
@@ -661,6 +664,8 @@ def write_comparison(
                 _note(f"{method} is not compared on {task} {metric} ({where}): it has one seed")
                 continue
             result = metrics.compare_means(by_method[method], by_method[baseline], confidence, significance)
+            difference = metrics.difference_interval(by_method[method], by_method[baseline], confidence)
+            permutation = metrics.permutation_test(by_method[method], by_method[baseline])
             higher = result.mean > result.baseline_mean
             verdict = (
                 ("better" if higher == (BETTER[metric] == "higher") else "worse")
@@ -671,34 +676,57 @@ def write_comparison(
                 "mean": result.mean, "ci": result.ci, "seeds": len(by_method[method]), "baseline": baseline,
                 "baseline_mean": result.baseline_mean, "baseline_ci": result.baseline_ci,
                 "baseline_seeds": len(by_method[baseline]), "welch_t": result.t, "welch_dof": result.dof,
-                "welch_p": result.p_value, "intervals_separate": result.intervals_separate, "verdict": verdict,
+                "welch_p": result.p_value, "intervals_separate": result.intervals_separate,
+                "difference": difference.point, "difference_lower": difference.lower,
+                "difference_upper": difference.upper, "permutation_p": permutation.p_value,
+                "permutation_splits": permutation.splits, "verdict": verdict,
             })
     if not rows:
         _note(f"no comparison.csv: it needs one of {list(baselines)} and another method with 2 seeds each on a metric")
         return
+    families = defaultdict(list)
+    for index, row in enumerate(rows):
+        families[row["task"], row["method"], row["baseline"]].append(index)
+    for family in families.values():
+        for index, adjusted in zip(family, metrics.benjamini_hochberg([rows[i]["permutation_p"] for i in family]), strict=True):
+            rows[index]["bh_p"] = adjusted
     _write_csv(out / "comparison.csv", rows, list(rows[0]))
     lines = [
-        f"Mean ± {confidence:.0%} CI over seeds (n); Welch's two-sided p; a verdict only where the "
-        f"intervals separate or p < {significance:g}. Each row is its own test: among many rows, about "
-        f"{significance:.0%} of those where the methods do not differ will separate by chance.",
+        f"Mean ± {confidence:.0%} CI over seeds (n); the difference of means with its {confidence:.0%} "
+        f"Welch interval; Welch's two-sided p, the exact two-sided permutation p, and that p adjusted by "
+        f"Benjamini-Hochberg over the rows of one task and pair of methods. A verdict only where the "
+        f"intervals separate or Welch's p < {significance:g}, each row its own test: all rows are "
+        f"exploratory, and among many of them some separate by chance.",
         "",
-        "| task | metric | at | better | method (n) | baseline (n) | p | verdict |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| task | metric | at | better | method (n) | baseline (n) | difference | p | perm. p | BH p | verdict |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for row in rows:
         lines.append(
             f"| {row['task']} | {row['metric']} | {row['at']} | {row['better']} | {row['method']}: "
             f"{_format(row['mean'], row['ci'])} ({row['seeds']}) | {row['baseline']}: "
             f"{_format(row['baseline_mean'], row['baseline_ci'])} ({row['baseline_seeds']}) | "
-            f"{row['welch_p']:.2g} | {row['verdict']} |"
+            f"{_format_interval(row['difference'], row['difference_lower'], row['difference_upper'])} | "
+            f"{row['welch_p']:.2g} | {row['permutation_p']:.2g} | {row['bh_p']:.2g} | {row['verdict']} |"
         )
     (out / "comparison.md").write_text("\n".join(lines) + "\n")
 
 
+def _decimals(value: float) -> int:
+    """The decimals that show ``value`` to its third significant digit."""
+    return max(0, 2 - int(np.floor(np.log10(abs(value))))) if value else 3
+
+
 def _format(mean: float, ci: float) -> str:
     """``mean ± ci``, both to the decimal of the mean's third significant digit."""
-    decimals = max(0, 2 - int(np.floor(np.log10(abs(mean))))) if mean else 3
+    decimals = _decimals(mean)
     return f"{mean:.{decimals}f} ± {ci:.{decimals}f}"
+
+
+def _format_interval(point: float, lower: float, upper: float) -> str:
+    """``point [lower, upper]``, all to the decimal of the widest bound's third significant digit."""
+    decimals = _decimals(max(abs(lower), abs(upper)))
+    return f"{point:.{decimals}f} [{lower:.{decimals}f}, {upper:.{decimals}f}]"
 
 
 def write_episodes(runs: Sequence[Run], out: Path, frame_steps: Sequence[int], trajectory_steps: int) -> None:
@@ -734,6 +762,130 @@ def write_episodes(runs: Sequence[Run], out: Path, frame_steps: Sequence[int], t
             )
 
 
+def _seed_value(run: Run, metric: str, where: str) -> float | None:
+    """One run's value of ``metric`` at ``where``, as ``comparison.csv`` computes it per seed, or
+    None where the run lacks that evaluation. Only metrics that need no other run are offered."""
+    if metric == "final_return":
+        return run.final_return
+    if metric == "predictability_nll":
+        horizon = where.removeprefix("horizon ")
+        values = [float(row["nll"]) for row in _evaluation_rows([run], "predictability.csv") if row["horizon"] == horizon]
+        return values[0] if values else None
+    if metric == "compressed_bytes":
+        values = [float(row["compressed_bytes"]) for row in _evaluation_rows([run], "compressibility.csv")]
+        return float(np.mean(values)) if values else None
+    if metric == "robustness_retained":
+        perturbation = where.removesuffix(", mean of perturbed levels")
+        returns: dict[float, list[float]] = defaultdict(list)
+        for row in _robustness_rows([run]):
+            if row["perturbation"] == perturbation:
+                returns[float(row["level"])].append(float(row["return"]))
+        if not returns:
+            return None
+        clean = float(np.mean(returns[SWEEPS[perturbation].reference]))
+        return float(np.mean([np.mean(values) / clean for level, values in returns.items()
+                              if level != SWEEPS[perturbation].reference]))
+    raise ValueError(
+        f"a preregistered metric must be one a seed has alone: final_return, predictability_nll, "
+        f"compressed_bytes or robustness_retained; got {metric!r}."
+    )
+
+
+def _preregistration(path: Path):
+    """The hypotheses file, checked: ``method``, ``baseline``, ``seeds``, ``test.alpha``,
+    ``test.adjustment: holm`` and ``hypotheses`` of ``id``, ``metric``, ``at``, ``better``."""
+    plan = OmegaConf.load(path)
+    for key in ("task", "method", "baseline", "seeds", "test.alpha", "test.adjustment", "hypotheses"):
+        if OmegaConf.select(plan, key) is None:
+            raise ValueError(f"{path} has no {key!r}; a preregistration needs task, method, baseline, seeds, "
+                             f"test.alpha, test.adjustment and hypotheses.")
+    if plan.test.adjustment != "holm":
+        raise ValueError(f"{path}: test.adjustment is {plan.test.adjustment!r}; only 'holm' is offered.")
+    for hypothesis in plan.hypotheses:
+        if hypothesis.get("better") not in ("higher", "lower"):
+            raise ValueError(f"{path}: hypothesis {hypothesis.get('id')} has better={hypothesis.get('better')!r}; "
+                             f"it must be 'higher' or 'lower'.")
+    return plan
+
+
+def write_confirmation(runs: Sequence[Run], preregistered: Path, out: Path, confidence: float) -> None:
+    """The preregistered hypotheses tested on their own seeds: ``confirmation.csv`` and ``.md``.
+
+    Each hypothesis says that ``method`` is ``better`` than ``baseline`` on ``metric`` at ``at``. Its
+    test is the one-sided exact permutation test of the difference of means over the preregistered
+    seeds only (:func:`torchrl_mtc.metrics.permutation_test`), Holm-adjusted over the hypotheses; a
+    hypothesis is ``confirmed`` where the adjusted p is below ``test.alpha``, ``reversed`` where the
+    opposite one-sided test, adjusted alike, is, and ``pending`` while a preregistered seed has no
+    evaluation. The difference comes with its ``confidence`` Welch interval."""
+    plan = _preregistration(preregistered)
+    seeds = [int(seed) for seed in plan.seeds]
+    rows = []
+    for hypothesis in plan.hypotheses:
+        values = {}
+        for method in (plan.method, plan.baseline):
+            by_seed = {r.seed: _seed_value(r, hypothesis.metric, hypothesis.at)
+                       for r in runs if r.task == plan.task and r.method == method and r.seed in seeds}
+            values[method] = {seed: value for seed, value in sorted(by_seed.items()) if value is not None}
+        a, b = (np.array(list(values[m].values())) for m in (plan.method, plan.baseline))
+        row = {
+            "hypothesis": hypothesis.id, "task": plan.task, "metric": hypothesis.metric, "at": hypothesis.at,
+            "better": hypothesis.better, "method": plan.method, "baseline": plan.baseline,
+            "method_seeds": " ".join(map(str, values[plan.method])),
+            "method_values": " ".join(f"{v:.6g}" for v in a),
+            "baseline_seeds": " ".join(map(str, values[plan.baseline])),
+            "baseline_values": " ".join(f"{v:.6g}" for v in b),
+        }
+        if min(a.size, b.size) >= 2:
+            interval = metrics.difference_interval(a, b, confidence)
+            toward, away = ("greater", "less") if hypothesis.better == "higher" else ("less", "greater")
+            test, opposite = (metrics.permutation_test(a, b, alternative=side) for side in (toward, away))
+            row |= {
+                "method_mean": a.mean(), "baseline_mean": b.mean(), "difference": interval.point,
+                "difference_lower": interval.lower, "difference_upper": interval.upper,
+                "alternative": toward, "splits": test.splits, "exact": test.exact,
+                "p_value": test.p_value, "opposite_p_value": opposite.p_value,
+            }
+        complete = all(set(values[m]) == set(seeds) for m in values)
+        row["status"] = "complete" if complete else (
+            f"pending: {len(values[plan.method])} and {len(values[plan.baseline])} of {len(seeds)} seeds evaluated")
+        rows.append(row)
+    tested = [row for row in rows if "p_value" in row]
+    for key in ("p_value", "opposite_p_value"):
+        for row, adjusted in zip(tested, metrics.holm([row[key] for row in tested]), strict=True):
+            row[f"holm_{key}"] = adjusted
+    alpha = float(plan.test.alpha)
+    for row in rows:
+        if row["status"] != "complete":
+            row["verdict"] = "pending"
+        elif row["holm_p_value"] < alpha:
+            row["verdict"] = "confirmed"
+        else:
+            row["verdict"] = "reversed" if row["holm_opposite_p_value"] < alpha else "not confirmed"
+    columns = list(dict.fromkeys(key for row in rows for key in row))
+    _write_csv(out / "confirmation.csv", rows, columns)
+    lines = [
+        f"Preregistered in `{preregistered.name}`: {plan.method} against {plan.baseline} on {plan.task}, "
+        f"seeds {', '.join(map(str, seeds))} of each only; the exact one-sided permutation test of the "
+        f"difference of means, Holm-adjusted over {len(rows)} hypotheses at {alpha:g}. Difference: "
+        f"{plan.method} minus {plan.baseline}, with its {confidence:.0%} Welch interval.",
+        "",
+        "| hypothesis | metric | at | better | method mean | baseline mean | difference | p | Holm p | verdict |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for row in rows:
+        if "p_value" not in row:
+            lines.append(f"| {row['hypothesis']} | {row['metric']} | {row['at']} | {row['better']} | | | | | | {row['status']} |")
+            continue
+        lines.append(
+            f"| {row['hypothesis']} | {row['metric']} | {row['at']} | {row['better']} | {row['method_mean']:.4g} "
+            f"({len(row['method_seeds'].split())}) | {row['baseline_mean']:.4g} ({len(row['baseline_seeds'].split())}) | "
+            f"{_format_interval(row['difference'], row['difference_lower'], row['difference_upper'])} | "
+            f"{row['p_value']:.3g} | {row['holm_p_value']:.3g} | "
+            f"{row['verdict'] if row['status'] == 'complete' else row['status']} |"
+        )
+    (out / "confirmation.md").write_text("\n".join(lines) + "\n")
+
+
 def aggregate(
     root: Path,
     out: Path | None = None,
@@ -746,6 +898,7 @@ def aggregate(
     dual_only: bool = False,
     baselines: Sequence[str] | None = None,
     significance: float = 0.1,
+    preregistered: Path | None = None,
 ) -> Path:
     """Writes every table and figure of the runs under ``root`` into ``out`` (``root/aggregate``).
 
@@ -758,7 +911,8 @@ def aggregate(
 
     ``comparison.csv`` sets every method against each of ``baselines`` on each metric
     (:func:`write_comparison`, Welch's test at ``significance``); by default against ``sac``,
-    where the runs have it.
+    where the runs have it. ``preregistered`` names a hypotheses file: ``confirmation.csv`` tests
+    them on their seeds alone (:func:`write_confirmation`).
 
     Raises:
         ValueError: when ``root`` holds no run, ``baselines`` names a method no run has, or
@@ -799,6 +953,8 @@ def aggregate(
         samples |= write_compressibility(runs, out, confidence)
         samples |= write_predictability(runs, out, confidence)
         write_episodes(runs, out, frame_steps, trajectory_steps)
+        if preregistered is not None:
+            write_confirmation(runs, preregistered, out, confidence)
     else:
         _note(f"at {frames} frames: robustness, compressibility and videos left out")
     write_comparison(samples, out, confidence, significance, baselines or ("sac",))
@@ -833,6 +989,10 @@ def main(argv: Sequence[str] | None = None) -> None:
         help="the methods comparison.csv sets the others against, each pair once (sac)",
     )
     parser.add_argument("--significance", type=float, help="level of comparison.csv's Welch tests (0.1)")
+    parser.add_argument(
+        "--preregistered", type=Path,
+        help="a hypotheses file (docs/results/walker_stand/preregistered.yaml): confirmation.csv tests it",
+    )
     out = aggregate(**vars(parser.parse_args(argv)))
     print(f"aggregate written to {out}")
     for name in sorted(path.name for path in out.iterdir()):
