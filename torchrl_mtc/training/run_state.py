@@ -81,9 +81,17 @@ _REPLAY_PREFIX = "replay_"
 
 
 def loss_stats(loss: LossModule, out: TensorDictBase) -> dict[str, float]:
-    """The scalar entries of a loss output under the run's metric names."""
+    """The scalar entries of a loss output under the run's metric names.
+
+    They reach the host in one copy (one stacked float64 tensor), not one synchronising
+    ``.item()`` each.
+    """
     renames = _SAC_RENAMES if isinstance(loss, (SACLoss, SequencePriorSACLoss, RPCLoss)) else {}
-    return {renames.get(key, key): value.item() for key, value in out.items() if value.numel() == 1}
+    scalars = {renames.get(key, key): value for key, value in out.items() if value.numel() == 1}
+    if not scalars:
+        return {}
+    values = torch.stack([value.detach().reshape(()).double() for value in scalars.values()])
+    return dict(zip(scalars, values.cpu().tolist(), strict=True))
 
 
 @dataclass
