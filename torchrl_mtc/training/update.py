@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 from collections.abc import Mapping
 
@@ -139,7 +140,8 @@ class UpdateStep:
             )
 
     def _step(self, batch: TensorDictBase) -> TensorDictBase:
-        with torch.autocast(self.device_type, dtype=self.autocast, enabled=self.autocast is not None):
+        autocast = contextlib.nullcontext() if self.autocast is None else torch.autocast(self.device_type, self.autocast)
+        with autocast:
             out = self.loss(batch)
         sum(out[key] for key in self.loss_keys).backward()
         for optimizer in self.optimizers.values():
