@@ -80,21 +80,27 @@ class HistoryGaussianPredictor(nn.Module):
         return loc.reshape(*out_shape, -1), scale.reshape(*out_shape, -1)
 
     def _lstm_outputs(self, inputs: torch.Tensor) -> torch.Tensor:
-        """The LSTM's output sequence; in float32 where this CPU has no bfloat16 fused LSTM.
+        """The LSTM's output sequence; in float32 where bfloat16 autocast cannot run it in bfloat16.
 
         Like an op on autocast's float32 list, the LSTM then runs at full precision inside a
-        bfloat16 update instead of failing (:func:`~torchrl_mtc.cpu_capabilities.cpu_lstm_supports_bf16`).
+        bfloat16 update: on a CPU without a bfloat16 fused LSTM
+        (:func:`~torchrl_mtc.cpu_capabilities.cpu_lstm_supports_bf16`), where it would fail,
+        and on CUDA, where autocast's cuDNN RNN wrapper casts to float16 whatever autocast's
+        dtype, which would run it in float16 with no gradient scaler.
         """
-        if (
-            inputs.device.type == "cpu"
-            and isinstance(self.lstm, nn.LSTM)
-            and torch.is_autocast_enabled("cpu")
-            and torch.get_autocast_dtype("cpu") == torch.bfloat16
-            and not cpu_lstm_supports_bf16()
-        ):
-            with torch.autocast("cpu", enabled=False):
+        if isinstance(self.lstm, nn.LSTM) and _fused_lstm_runs_in_fp32(inputs.device.type):
+            with torch.autocast(inputs.device.type, enabled=False):
                 return self.lstm(inputs.float())[0]
         return self.lstm(inputs)[0]
+
+
+def _fused_lstm_runs_in_fp32(device_type: str) -> bool:
+    """Whether ``nn.LSTM`` under this device's bfloat16 autocast is run in float32 instead."""
+    if device_type not in ("cpu", "cuda") or not torch.is_autocast_enabled(device_type):
+        return False
+    if torch.get_autocast_dtype(device_type) != torch.bfloat16:
+        return False
+    return device_type == "cuda" or not cpu_lstm_supports_bf16()
 
 
 class _HistoryPredictorModule(TensorDictModuleBase):
