@@ -28,7 +28,7 @@ sys.path.remove(str(ROOT / "recipes"))
 RECIPE = ROOT / "recipes" / "mtc_sac.py"
 TINY = TINY_RECIPE_OVERRIDES
 # tiny networks: one thread each is faster than contending for the cores
-ENV = {**os.environ, "MUJOCO_GL": "egl", "RL_WARNINGS": "0", "OMP_NUM_THREADS": "1"}
+ENV = {"MUJOCO_GL": "egl", **os.environ, "RL_WARNINGS": "0", "OMP_NUM_THREADS": "1"}
 
 
 def run_recipe(run_dir: Path, *overrides: str, check: bool = True, timeout: float = 300) -> subprocess.CompletedProcess:
