@@ -132,8 +132,15 @@ def preflight(device: str, gl_reason: str) -> dict:
     env = make_env("dmc", "spin", 0, domain="finger")
     steps = env.rollout(3).numel()
     env.close()
+    if device == "cuda":  # what the predictors work around (torchrl_mtc/modules/predictors.py)
+        lstm = torch.nn.LSTM(4, 4, batch_first=True).cuda()
+        with torch.autocast("cuda", dtype=torch.bfloat16):
+            lstm_dtype = str(lstm(torch.zeros(1, 2, 4, device="cuda"))[0].dtype)
+    else:
+        lstm_dtype = "not asked (CPU)"
     return {
         "python": platform.python_version(),
+        "nn_lstm_under_cuda_bf16_autocast": lstm_dtype,
         "device": torch.cuda.get_device_name() if device == "cuda" else "cpu (dry run)",
         "cuda": torch.version.cuda,
         "versions": versions,
@@ -352,7 +359,8 @@ def markdown(report: dict) -> str:
         pre = report["preflight"]
         versions = ", ".join(f"{name} {version}" for name, version in pre["versions"].items())
         lines += [f"{pre['device']}, CUDA {pre['cuda']}, Python {pre['python']}; {versions}; "
-                  f"MUJOCO_GL={pre['mujoco_gl']}; {report['date']}"
+                  f"MUJOCO_GL={pre['mujoco_gl']}; nn.LSTM under CUDA bf16 autocast: "
+                  f"{pre['nn_lstm_under_cuda_bf16_autocast']}; {report['date']}"
                   f"{' (dry run: CPU stand-ins)' if report['dry_run'] else ''}.", ""]
     if "timings" in report:
         lines += ["| update | hidden | mode | warm-up s | ms per update | us per transition |",

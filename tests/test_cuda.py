@@ -4,11 +4,13 @@ import copy
 
 import pytest
 import torch
+from torch import nn
 from torchrl.objectives import SoftUpdate
 
 from tests._comparisons import assert_same_losses, assert_same_parameters
 from tests._factories import slice_batch, small_loss
 from tests.test_recipe import check_run_folder, run_recipe
+from torchrl_mtc.modules.predictors import HistoryGaussianPredictor
 from torchrl_mtc.training import UpdateStep, make_optimizers
 
 pytestmark = [
@@ -57,3 +59,14 @@ def test_the_recipe_trains_on_cuda(tmp_path, extra):
         "eval.interval_frames=200", "checkpoint.interval_frames=200", *extra,
     )
     check_run_folder(run_dir, frames=400, history=1)
+
+
+def test_under_bf16_autocast_the_predictor_lstm_runs_in_fp32_not_fp16():
+    # autocast's cuDNN RNN wrapper would cast to float16, whatever autocast's dtype
+    predictor = HistoryGaussianPredictor(8, 4, lstm_hidden=16, mlp_hidden=(16,)).cuda()
+    dtypes = []
+    predictor.lstm.register_forward_hook(lambda module, inputs, output: dtypes.append(output[0].dtype))
+    with torch.autocast("cuda", dtype=torch.bfloat16):
+        loc, scale = predictor(torch.randn(5, 3, 8, device="cuda"))
+    assert isinstance(predictor.lstm, nn.LSTM) and dtypes == [torch.float32]
+    assert torch.isfinite(loc).all() and torch.isfinite(scale).all()
