@@ -104,8 +104,11 @@ def gl_setting() -> tuple[str, str]:
     (nothing here renders); and why."""
     if "MUJOCO_GL" in os.environ:
         return os.environ["MUJOCO_GL"], "set"
-    probe = subprocess.run([sys.executable, "-c", "import dm_control.suite"], capture_output=True, text=True,
-                           timeout=120, env={**os.environ, "MUJOCO_GL": "egl"})
+    try:
+        probe = subprocess.run([sys.executable, "-c", "import dm_control.suite"], capture_output=True, text=True,
+                               timeout=120, env={**os.environ, "MUJOCO_GL": "egl"})
+    except subprocess.TimeoutExpired:
+        return "disable", "egl: importing dm_control timed out"
     if probe.returncode == 0:
         return "egl", "dm_control imports with egl"
     lines = probe.stderr.strip().splitlines()
@@ -129,9 +132,12 @@ def preflight(device: str, gl_reason: str) -> dict:
         smi = f"nvidia-smi: {error}"
     from torchrl_mtc.envs import make_env
 
-    env = make_env("dmc", "spin", 0, domain="finger")
-    steps = env.rollout(3).numel()
-    env.close()
+    try:
+        env = make_env("dmc", "spin", 0, domain="finger")
+        steps = env.rollout(3).numel()
+        env.close()
+    except Exception as error:  # the training phase will fail too; the timings need no env
+        steps = f"{type(error).__name__}: {error}"
     if device == "cuda":  # what the predictors work around (torchrl_mtc/modules/predictors.py)
         lstm = torch.nn.LSTM(4, 4, batch_first=True).cuda()
         with torch.autocast("cuda", dtype=torch.bfloat16):
