@@ -126,6 +126,11 @@ def preflight(device: str, gl_reason: str) -> dict:
             versions[module] = importlib.metadata.version(distribution)
         except Exception as error:  # a broken import is what the preflight reports
             versions[module] = f"{type(error).__name__}: {error}"
+    try:  # built against one torch; torchrl_mtc uses none of it (prioritized replay does)
+        importlib.import_module("torchrl._torchrl")
+        extension = "loads"
+    except ImportError as error:
+        extension = f"does not load: {str(error)[:120]}"
     try:
         smi = subprocess.run(["nvidia-smi"], capture_output=True, text=True, timeout=30).stdout
     except (OSError, subprocess.TimeoutExpired) as error:
@@ -150,6 +155,7 @@ def preflight(device: str, gl_reason: str) -> dict:
         "device": torch.cuda.get_device_name() if device == "cuda" else "cpu (dry run)",
         "cuda": torch.version.cuda,
         "versions": versions,
+        "torchrl_cpp_extension": extension,
         "nvidia_smi": smi.strip().splitlines()[:12],
         "mujoco_gl": f"{os.environ['MUJOCO_GL']} ({gl_reason})",
         "finger_spin_steps": steps,
