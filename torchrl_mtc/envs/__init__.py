@@ -21,6 +21,7 @@ from torchrl_mtc.envs.delays import ActionDelay, ObservationDelay
 from torchrl_mtc.envs.distractors import SpuriousDistractors
 from torchrl_mtc.envs.factory import (
     apply_perturbations,
+    concatenated_observation_keys,
     make_dmc_env,
     make_gym_env,
     perturbation_transforms,
@@ -88,6 +89,7 @@ __all__ = [
     "StuckActions",
     "StuckObservations",
     "apply_perturbations",
+    "concatenated_observation_keys",
     "env_suite",
     "find_mujoco_model",
     "make_dmc_env",

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
 
 import torch
+from tensordict import NestedKey, unravel_key
 from torchrl.envs import (
     CatTensors,
     Compose,
@@ -18,6 +20,7 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
+from torchrl_mtc.envs._observation_keys import _leaf_transforms
 from torchrl_mtc.envs._validation import check_dmc_task
 from torchrl_mtc.envs.perturbation import Perturbation
 
@@ -32,12 +35,14 @@ def make_dmc_env(
     camera_id: int = 0,
     frame_skip: int = 1,
     device: torch.device | str = "cpu",
+    observation_keys: Sequence[str] | None = None,
 ) -> TransformedEnv:
     """Builds a DeepMind Control Suite task with flat float32 observations.
 
     States: the task's observation entries are flattened (manipulator's
-    ``arm_pos`` is ``[8, 2]``) and concatenated, in dm_control's order, into one
-    float32 ``"observation"`` vector. Pixels: a uint8
+    ``arm_pos`` is ``[8, 2]``) and concatenated, in dm_control's order or in
+    ``observation_keys``' order, into one float32 ``"observation"`` vector
+    (:func:`concatenated_observation_keys` reads the order back). Pixels: a uint8
     ``"pixels"`` entry of shape ``[3, image_size, image_size]`` rendered from
     ``camera_id`` once per agent step (it is :func:`~torchrl_mtc.envs.pixels.make_dmc_pixel_env`
     with one frame and ``frame_skip`` as the action repeat).
@@ -52,15 +57,29 @@ def make_dmc_env(
         camera_id: camera rendering the images.
         frame_skip: action repeat.
         device: device of the TorchRL env.
+        observation_keys: the task's observation entries in the order to concatenate them;
+            ``None``: dm_control's order. TorchRL's ``CatTensors`` sorts its keys by default, so
+            a policy trained behind one takes ``sorted(...)`` of the entries.
 
     Raises:
-        ValueError: for an unknown ``(domain, task)`` (the message lists the valid ones).
+        ValueError: for an unknown ``(domain, task)`` (the message lists the valid ones), or
+            ``observation_keys`` that are not the task's entries, each once.
 
     Examples:
         >>> env = make_dmc_env("finger", "spin", seed=0)
         >>> env.observation_spec["observation"].shape, env.observation_spec["observation"].dtype
         (torch.Size([9]), torch.float32)
+        >>> concatenated_observation_keys(env)
+        ('position', 'velocity', 'touch')
+        >>> env = make_dmc_env("finger", "spin", observation_keys=["touch", "position", "velocity"])
+        >>> concatenated_observation_keys(env)
+        ('touch', 'position', 'velocity')
     """
+    if from_pixels and observation_keys is not None:
+        raise ValueError(
+            f"observation_keys={list(observation_keys)} orders state entries; a pixel env observes "
+            "'pixels' alone."
+        )
     if from_pixels:
         from torchrl_mtc.envs.pixels import make_dmc_pixel_env  # imports dm_control
 
@@ -76,6 +95,14 @@ def make_dmc_env(
         return pixel_env.to(device)
     check_dmc_task(domain, task)
     env = DMControlEnv(domain, task, frame_skip=frame_skip, device=device)
+    entries = list(env.observation_spec.keys())
+    if observation_keys is None:
+        observation_keys = entries
+    elif sorted(observation_keys) != sorted(entries):
+        raise ValueError(
+            f"observation_keys={list(observation_keys)} is not an order of the entries of "
+            f"{domain} {task}: {entries}, each once."
+        )
     # CatTensors joins entries of one rank: multi-dimensional entries are flattened first.
     transforms: list[Transform] = [
         FlattenObservation(-len(spec.shape), -1, in_keys=[key])
@@ -84,7 +111,7 @@ def make_dmc_env(
     ]
     transforms.append(
         CatTensors(
-            list(env.observation_spec.keys()),
+            list(observation_keys),
             out_key="observation",
             sort=False,
             unsqueeze_if_oor=True,
@@ -92,6 +119,25 @@ def make_dmc_env(
     )
     env.set_seed(seed)
     return TransformedEnv(env, Compose(*transforms, DoubleToFloat()))
+
+
+def concatenated_observation_keys(
+    env: EnvBase, observation_key: NestedKey = "observation"
+) -> tuple[NestedKey, ...] | None:
+    """The entries that a ``CatTensors`` of ``env`` concatenates into ``observation_key``, in order.
+
+    Two envs observing the same state in another order give a policy other inputs of the same
+    shape; comparing these keys tells them apart. ``None`` when no transform of ``env`` (nor of
+    the transformed envs it wraps) concatenates ``observation_key``: an env observing one entry,
+    or a batched env, whose workers' transforms are out of reach.
+    """
+    observation_key = unravel_key(observation_key)
+    while isinstance(env, TransformedEnv):
+        for transform in _leaf_transforms(env.transform):
+            if isinstance(transform, CatTensors) and transform.out_keys == [observation_key]:
+                return tuple(transform.in_keys)
+        env = env.base_env
+    return None
 
 
 def make_gym_env(

@@ -6,7 +6,7 @@ A new suite is one :class:`EnvSuite` row in :data:`ENV_SUITES` (and its task con
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +38,8 @@ class EnvSuite:
         logs_success: whether every step writes ``SUCCESS_KEY``.
         sweeps: the robustness sweeps for this family: the paper's, then the Real-World RL
             suite's.
+        orders_observation: whether the observation concatenates named entries, in an order
+            that ``make(..., observation_keys=...)`` sets.
     """
 
     family: str
@@ -47,6 +49,7 @@ class EnvSuite:
     needs_domain: bool
     logs_success: bool
     sweeps: Mapping[str, PerturbationSweep]
+    orders_observation: bool = False
 
     def sweep(self, name: str) -> PerturbationSweep:
         """The sweep ``name`` for this family.
@@ -59,8 +62,15 @@ class EnvSuite:
         return self.sweeps[name]
 
 
-def _dmc(task: str, seed: int, *, domain: str, device: torch.device | str) -> TransformedEnv:
-    return make_dmc_env(domain, task, seed=seed, device=device)
+def _dmc(
+    task: str,
+    seed: int,
+    *,
+    domain: str,
+    device: torch.device | str,
+    observation_keys: Sequence[str] | None = None,
+) -> TransformedEnv:
+    return make_dmc_env(domain, task, seed=seed, device=device, observation_keys=observation_keys)
 
 
 def _dmc_pixels(
@@ -90,7 +100,7 @@ def _gym(task: str, seed: int, *, domain: None, device: torch.device | str) -> T
 
 
 ENV_SUITES: dict[str, EnvSuite] = {
-    "dmc": EnvSuite("dmc", _dmc, "observation", False, True, False, SWEEPS),
+    "dmc": EnvSuite("dmc", _dmc, "observation", False, True, False, SWEEPS, orders_observation=True),
     "dmc_pixels": EnvSuite("dmc_pixels", _dmc_pixels, "pixels", True, True, False, SWEEPS),
     "metaworld": EnvSuite(
         "metaworld",
@@ -124,6 +134,7 @@ def make_env(
     episode_length: int | None = None,
     perturbation: Mapping[str, Any] | None = None,
     device: torch.device | str = "cpu",
+    observation_keys: Sequence[str] | None = None,
     **options: Any,
 ) -> TransformedEnv:
     """One env of a suite, with episode returns (``RewardSum``) and step counts.
@@ -139,6 +150,9 @@ def make_env(
         perturbation: :class:`~torchrl_mtc.envs.Perturbation` settings (for domain
             randomisation or robustness tests).
         device: env device.
+        observation_keys: the order in which the observation concatenates the task's entries
+            (``dmc``; ``None``: dm_control's order). A policy trained behind TorchRL's
+            ``CatTensors``, which sorts its keys by default, takes ``sorted(...)`` of them.
         **options: keyword arguments of the suite's maker (``dmc_pixels``: ``frame_stack``,
             ``action_repeat``, ``image_size``).
 
@@ -146,12 +160,24 @@ def make_env(
         >>> env = make_env("dmc", "spin", domain="finger", episode_length=10)
         >>> env.rollout(20)["next", "step_count"].max().item()
         10
+        >>> from torchrl_mtc.envs import concatenated_observation_keys
+        >>> env = make_env("dmc", "stand", domain="walker",
+        ...                observation_keys=["height", "orientations", "velocity"])
+        >>> concatenated_observation_keys(env)
+        ('height', 'orientations', 'velocity')
     """
     suite = env_suite(family)
     if suite.needs_domain and domain is None:
         raise ValueError(f"family={family!r} needs a domain, e.g. domain='finger', task='spin'.")
     if not suite.needs_domain and domain is not None:
         raise ValueError(f"family={family!r} names tasks without a domain; got domain={domain!r}.")
+    if observation_keys is not None:
+        if not suite.orders_observation:
+            raise ValueError(
+                f"observation_keys={list(observation_keys)} orders the entries of a concatenated "
+                f"observation; family={family!r} observes {suite.observation_key!r} as it comes."
+            )
+        options["observation_keys"] = observation_keys
     env = suite.make(task, seed, domain=domain, device=device, **options)
     if perturbation:
         env = apply_perturbations(env, **perturbation)
