@@ -109,13 +109,17 @@ def _run_round(
     record: bool,
     observation_key: str,
 ) -> Episodes:
-    """One episode in every sub-env of ``env``, stepped together."""
-    returns = torch.zeros(workers, dtype=torch.float64)
-    lengths = torch.zeros(workers, dtype=torch.long)
-    done = torch.zeros(workers, dtype=torch.bool)
+    """One episode in every sub-env of ``env``, stepped together.
+
+    The sums live on the env's device and come to the CPU once, when the round ends.
+    """
+    tensordict = env.reset()
+    device = env.device if env.device is not None else tensordict.device
+    returns = torch.zeros(workers, dtype=torch.float64, device=device)
+    lengths = torch.zeros(workers, dtype=torch.long, device=device)
+    done = torch.zeros(workers, dtype=torch.bool, device=device)
     success = None
     states, actions = [], []
-    tensordict = env.reset()
     for _ in range(max_steps):
         tensordict = env.step(policy(tensordict))
         running = ~done
@@ -132,9 +136,9 @@ def _run_round(
             break
         tensordict = env.step_mdp(tensordict)
     return Episodes(
-        returns.numpy(),
-        lengths.numpy(),
-        None if success is None else success.numpy().astype(np.float64),
+        returns.cpu().numpy(),
+        lengths.cpu().numpy(),
+        None if success is None else success.cpu().numpy().astype(np.float64),
         _padded(states, max_steps) if record else None,
         _padded(actions, max_steps) if record else None,
     )
@@ -144,4 +148,4 @@ def _padded(steps: list[torch.Tensor], max_steps: int) -> np.ndarray:
     """``[workers, max_steps, dim]`` from per-step ``[workers, dim]`` values, zero-padded."""
     values = torch.stack(steps, dim=1).float()
     padding = values.new_zeros(values.shape[0], max_steps - values.shape[1], values.shape[2])
-    return torch.cat([values, padding], dim=1).numpy()
+    return torch.cat([values, padding], dim=1).cpu().numpy()
