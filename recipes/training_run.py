@@ -25,6 +25,7 @@ from torchrl.collectors import Collector
 from torchrl.objectives import SoftUpdate
 
 from torchrl_mtc.data import unread_policy_entries
+from torchrl_mtc.envs import concatenated_observation_keys
 from torchrl_mtc.evaluation import run_episodes
 from torchrl_mtc.objectives import (
     AuxiliaryPixelSACLoss,
@@ -61,6 +62,8 @@ class TrainingRun:
         self.train_env = make_task_env(cfg, cfg.seed, train=True)
         self.eval_env = make_task_env(cfg, cfg.seed + 10_000, train=False, device=self.device)
         self.spec = make_network_spec(cfg, self.train_env)
+        # what the policy files record: the entries its observation concatenates, in order
+        self.observation_keys = concatenated_observation_keys(self.eval_env, self.spec.observation_key)
         self.networks = self.spec.build(self.train_env.action_spec_unbatched).to(self.device)
         self.loss = make_loss_module(cfg, self.networks, self.train_env)
         self.optimizers = make_optimizers(
@@ -145,14 +148,14 @@ class TrainingRun:
             optimizers=self.optimizers,
             replay=self.replay if self.cfg.checkpoint.save_replay else None,
             policy=policy_payload(self.spec, self.networks.actor, self.train_env.action_spec_unbatched,
-                                  policy_metadata(self.cfg)),
+                                  policy_metadata(self.cfg), observation_keys=self.observation_keys),
         )
 
     def finish(self) -> None:
         """Writes ``policy.pt`` and ``learning_curve.png`` and releases the run folder."""
         cfg, path = self.cfg, self.folder.path
         save_policy(path / "policy.pt", self.spec, self.networks.actor, self.train_env.action_spec_unbatched,
-                    policy_metadata(cfg))
+                    policy_metadata(cfg), observation_keys=self.observation_keys)
         plot_learning_curve(
             path / "metrics.csv",
             path / "learning_curve.png",
