@@ -11,6 +11,7 @@ import os
 import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -22,6 +23,9 @@ from torchrl_mtc.metrics.statistics import (
     PerformanceProfile,
     mean_confidence_interval,
 )
+
+if TYPE_CHECKING:
+    from torchrl_mtc.envs.sweeps import PerturbationSweep
 
 __all__ = [
     "plot_dual_schedules",
@@ -239,9 +243,11 @@ def plot_robustness_curves(
     scores: Mapping[str, ArrayLike],
     path: str | os.PathLike,
     confidence: float = 0.9,
-    xlabel: str = "perturbation level",
+    xlabel: str | None = None,
     ylabel: str = "normalised score",
     title: str | None = None,
+    *,
+    sweep: PerturbationSweep | None = None,
 ) -> Path:
     """Score against perturbation level with a confidence band (paper, Figure 2).
 
@@ -254,20 +260,25 @@ def plot_robustness_curves(
             averaged over tasks.
         path: the PNG file to write.
         confidence: coverage of the bands.
-        xlabel: x axis label.
+        xlabel: x axis label; ``None``: the sweep's own label, with its unit (e.g.
+            ``"action delay (steps)"``), else ``"perturbation level"``.
         ylabel: y axis label.
         title: figure title.
+        sweep: the :class:`~torchrl_mtc.envs.PerturbationSweep` whose levels these are.
 
     Returns:
         ``path`` as a :class:`~pathlib.Path`.
 
     Examples:
         >>> import numpy as np, tempfile, os
+        >>> from torchrl_mtc.envs import RWRL_SWEEPS
         >>> out = os.path.join(tempfile.mkdtemp(), "robustness.png")
         >>> scores = {"mtc": [[1.0, 0.8], [0.9, 0.7]]}
-        >>> plot_robustness_curves([0.0, 0.1], scores, out).exists()
+        >>> plot_robustness_curves([0, 2], scores, out, sweep=RWRL_SWEEPS["action_delay"]).exists()
         True
     """
+    if xlabel is None:
+        xlabel = sweep.label if sweep is not None else "perturbation level"
     return plot_interval_curves(levels, scores, path, confidence, xlabel, ylabel, title)
 
 
