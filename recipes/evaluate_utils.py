@@ -1,29 +1,26 @@
-"""Helpers of ``evaluate.py``: the run to evaluate, its envs, and the files written."""
+"""Helpers of ``evaluate.py``: the policy to evaluate (a run's, or one trained elsewhere) and its envs."""
 
 from __future__ import annotations
 
-import csv
 import functools
+import importlib
 import os
+import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from omegaconf import DictConfig, OmegaConf
+from tensordict import NestedKey
+from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
-from torchrl.modules import ProbabilisticActor
 
 from torchrl_mtc.envs import PAPER_SWEEPS, SWEEPS, PerturbationSweep, env_suite, make_env
-from torchrl_mtc.metrics import (
-    action_predictability,
-    mean_confidence_interval,
-    plot_trajectories,
-    trajectory_compressibility,
-)
+from torchrl_mtc.evaluation import check_observation as check_policy_observation
 from torchrl_mtc.modules.spec import NetworkSpec
 from torchrl_mtc.training import CheckpointManager, actor_from_payload, load_policy, network_spec
+from torchrl_mtc.training.policy_file import observation_keys, policy_metadata
 
 # Launchers such as submitit run each job in a fresh interpreter that unpickles it and imports
 # the recipes' helper modules; it inherits this environment, so their folder goes on its path.
@@ -33,21 +30,43 @@ os.environ["PYTHONPATH"] = os.pathsep.join(
 
 
 ALL_SWEEPS = "all"
-ROBUSTNESS_COLUMNS = ("task", "method", "seed", "perturbation", "level", "episode", "return")
 
 
 @dataclass
 class EvaluatedRun:
-    """A trained policy with the env settings and labels of its run."""
+    """A policy with the env settings and labels it is evaluated with.
 
-    actor: ProbabilisticActor
-    networks: NetworkSpec
-    env: DictConfig
+    A run's policy has its :class:`NetworkSpec` (``networks``) and the env of the run's config;
+    a policy trained elsewhere (``policy=``) has no spec, and either an env config (``env=``) or
+    the user's ``env_fn`` (``env_fn=``).
+    """
+
+    actor: TensorDictModuleBase
+    networks: NetworkSpec | None
+    env: DictConfig | None
     perturbation: dict[str, Any]
     task: str
     method: str
     seed: int
-    folder: Path
+    folder: Path | None
+    observation_keys: tuple[NestedKey, ...] | None = None
+    env_fn: Callable[[dict[str, Any]], EnvBase] | None = None
+
+    @property
+    def observation_key(self) -> NestedKey:
+        """The observation the policy reads (and the trajectories record)."""
+        if self.networks is not None:
+            return self.networks.observation_key
+        return env_suite(self.env.family).observation_key if self.env is not None else "observation"
+
+    @property
+    def family(self) -> str:
+        """The env family whose sweeps are run (``dmc``'s for an ``env_fn``)."""
+        return self.env.family if self.env is not None else "dmc"
+
+    @property
+    def labels(self) -> dict[str, Any]:
+        return {"task": self.task, "method": self.method, "seed": self.seed}
 
 
 def sweep_names(sweep: str) -> list[str]:
@@ -59,17 +78,6 @@ def sweep_names(sweep: str) -> list[str]:
         known = [*SWEEPS, ALL_SWEEPS]
         raise ValueError(f"sweep={sweep!r} is unknown; choose one of {known}.")
     return [sweep]
-
-
-def robustness_stem(sweep: str) -> str:
-    """The name of the robustness files of ``sweep=``: ``robustness`` for the paper's four,
-    ``robustness_<sweep>`` for one sweep, so that evaluating one more sweep keeps the others'.
-
-    Examples:
-        >>> robustness_stem("all"), robustness_stem("action_delay")
-        ('robustness', 'robustness_action_delay')
-    """
-    return "robustness" if sweep == ALL_SWEEPS else f"robustness_{sweep}"
 
 
 def resolve_sweeps(cfg: DictConfig, run: EvaluatedRun) -> list[PerturbationSweep]:
@@ -86,7 +94,7 @@ def resolve_sweeps(cfg: DictConfig, run: EvaluatedRun) -> list[PerturbationSweep
         )
     sweeps = []
     for name in names:
-        sweep = env_suite(run.env.family).sweep(name)
+        sweep = env_suite(run.family).sweep(name)
         if cfg.levels is not None:
             sweep = sweep.with_levels(list(cfg.levels))
         elif name == "distractors":
@@ -95,7 +103,7 @@ def resolve_sweeps(cfg: DictConfig, run: EvaluatedRun) -> list[PerturbationSweep
     return sweeps
 
 
-def _load_policy(folder: Path, policy_file: Path | None) -> tuple[ProbabilisticActor, dict[str, Any]]:
+def _load_policy(folder: Path, policy_file: Path | None) -> tuple[TensorDictModuleBase, dict[str, Any]]:
     """The actor and payload of ``policy_file``, or else of the run's latest readable checkpoint."""
     if policy_file is not None:
         return load_policy(policy_file)
@@ -117,7 +125,8 @@ def load_run(run: str) -> EvaluatedRun:
 
     Raises:
         ValueError: when ``run`` is neither a policy file nor a folder with a policy or a
-            checkpoint.
+            checkpoint, or when the policy's metadata lacks a key it needs
+            (:data:`~torchrl_mtc.training.policy_file.METADATA_KEYS`).
     """
     path = Path(run)
     if path.is_file():
@@ -132,11 +141,13 @@ def load_run(run: str) -> EvaluatedRun:
         OmegaConf.load(folder / "config.yaml") if (folder / "config.yaml").exists() else None
     )
     actor, payload = _load_policy(folder, policy_file)
-    metadata = payload["metadata"]
+    source = str(policy_file or folder)
     if run_config is not None:
+        metadata = policy_metadata(payload, ("task", "algo", "seed"), source)
         env_config = run_config.env
         perturbation = OmegaConf.to_container(run_config.get("perturbation") or {}, resolve=True)
     else:
+        metadata = policy_metadata(payload, ("task", "algo", "seed", "env"), source)
         env_config, perturbation = OmegaConf.create(metadata["env"]), {}
     return EvaluatedRun(
         actor=actor,
@@ -150,7 +161,98 @@ def load_run(run: str) -> EvaluatedRun:
         method=str(metadata["algo"]),
         seed=int(metadata["seed"]),
         folder=folder,
+        observation_keys=observation_keys(payload),
     )
+
+
+def import_function(reference: str, key: str) -> Callable[..., Any]:
+    """The function named by ``module:function`` (``module`` importable from the working directory).
+
+    Raises:
+        ValueError: naming ``key`` when ``reference`` is not ``module:function`` or names nothing
+            callable.
+    """
+    module_name, _, name = reference.partition(":")
+    if not module_name or not name:
+        raise ValueError(f"{key}={reference!r} is not module:function, e.g. {key}=my_module:make_{key}.")
+    if os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())
+    try:
+        found: Any = importlib.import_module(module_name)
+    except ImportError as error:
+        raise ValueError(f"{key}={reference!r}: cannot import {module_name!r} ({error}).") from error
+    for part in name.split("."):
+        found = getattr(found, part, None)
+    if not callable(found):
+        raise ValueError(f"{key}={reference!r}: {module_name!r} has no function {name!r}.")
+    return found
+
+
+def load_foreign_policy(cfg: DictConfig) -> EvaluatedRun:
+    """The policy that ``policy=module:function`` returns, with the env of ``env=`` or ``env_fn=``.
+
+    ``function(env)`` gets one unperturbed evaluation env (for its specs) and returns the policy;
+    ``env_fn=module:function`` gives ``function(perturbation) -> env`` instead of a configured env.
+    The labels default to the env's name (the ``env_fn``'s function name), the policy's module
+    and seed 0.
+
+    Raises:
+        ValueError: for a reference that imports nothing, neither or both of ``env=`` and
+            ``env_fn=``, or ``env_fn=`` without ``max_steps=``.
+    """
+    make_policy = import_function(cfg.policy, "policy")
+    env_config = cfg.get("env")
+    if (env_config is None) == (cfg.env_fn is None):
+        raise ValueError(
+            "policy= needs the env to evaluate it in: env=<family>/<task> (configs/env, e.g. "
+            "env=dmc/walker_stand) or env_fn=<module:function>, one of them."
+        )
+    user_env_fn = None if cfg.env_fn is None else import_function(cfg.env_fn, "env_fn")
+    if user_env_fn is not None and cfg.max_steps is None:
+        raise ValueError("env_fn= needs max_steps=, the episode length, which env= configs hold.")
+    if user_env_fn is not None:
+        env = user_env_fn({})
+    else:
+        env = evaluation_env(
+            {},
+            env=OmegaConf.to_container(env_config, resolve=True),
+            max_steps=cfg.max_steps or env_config.episode_length,
+            observation_keys=cfg.observation_keys,
+        )
+    policy = make_policy(env)
+    env.close()
+    if not callable(policy):
+        raise ValueError(f"policy={cfg.policy!r} returned {type(policy).__name__}, not a policy module.")
+    return EvaluatedRun(
+        actor=policy,
+        networks=None,
+        env=env_config,
+        perturbation={},
+        task=str(env_config.name if env_config is not None else cfg.env_fn.partition(":")[2]),
+        method=cfg.policy.partition(":")[0],
+        seed=0,
+        folder=None,
+        env_fn=user_env_fn,
+    )
+
+
+def load_policy_to_evaluate(cfg: DictConfig) -> EvaluatedRun:
+    """The policy of ``run=`` or of ``policy=``, with the labels ``labels.*`` sets."""
+    if (cfg.run is None) == (cfg.policy is None):
+        raise ValueError(
+            "give run=<run folder or policy file>, or policy=<module:function> for a policy trained "
+            "elsewhere, one of them."
+        )
+    if cfg.run is not None:
+        if cfg.get("env") is not None or cfg.env_fn is not None:
+            raise ValueError("env= and env_fn= go with policy=; run= evaluates on the run's own env.")
+        run = load_run(cfg.run)
+    else:
+        run = load_foreign_policy(cfg)
+    for key in ("task", "method", "seed"):
+        if cfg.labels[key] is not None:
+            setattr(run, key, int(cfg.labels[key]) if key == "seed" else str(cfg.labels[key]))
+    return run
 
 
 def evaluation_env(
@@ -159,50 +261,63 @@ def evaluation_env(
     env: Mapping[str, Any],
     max_steps: int,
     networks: NetworkSpec | None = None,
+    observation_keys: Sequence[NestedKey] | None = None,
 ) -> EnvBase:
     """One evaluation env of the run's task with the given perturbations.
 
     With the policy's ``networks`` it stacks the observations the actor reads as in training
     (:meth:`NetworkSpec.stack_history`, for a history policy), on top of the perturbations: the
-    policy sees the perturbed observations stacked.
+    policy sees the perturbed observations stacked. ``observation_keys`` orders the entries of a
+    concatenated observation (``None``: the env config's ``options``, else the suite's order).
     """
+    options = dict(env.get("options", {}))
+    if observation_keys is not None:
+        options["observation_keys"] = list(observation_keys)
     task_env = make_env(
         env["family"],
         env["task"],
         domain=env.get("domain"),
         episode_length=max_steps,
         perturbation=dict(perturbation),
-        **env.get("options", {}),
+        **options,
     )
     return task_env if networks is None else networks.stack_history(task_env)
 
 
-def make_env_fn(run: EvaluatedRun, max_steps: int) -> Callable[[Mapping[str, Any]], EnvBase]:
-    """``perturbation -> env`` for :func:`~torchrl_mtc.evaluation.robustness_sweep` (picklable),
-    with the observation stacking of the run's policy."""
+def make_env_fn(
+    run: EvaluatedRun, max_steps: int, observation_keys: Sequence[NestedKey] | None = None
+) -> Callable[[Mapping[str, Any]], EnvBase]:
+    """``perturbation -> env`` for :func:`~torchrl_mtc.evaluation.evaluate_policy` (picklable),
+    with the observation stacking of the run's policy, its entries in ``observation_keys``'
+    order, else in the order the policy file records; the user's ``env_fn`` as it is."""
+    if run.env_fn is not None:
+        if observation_keys is not None:
+            raise ValueError("observation_keys= orders the entries of env=; env_fn= builds its env itself.")
+        return run.env_fn
+    if observation_keys is None and env_suite(run.env.family).orders_observation:
+        observation_keys = run.observation_keys
     return functools.partial(
         evaluation_env,
         env=OmegaConf.to_container(run.env, resolve=True),
         max_steps=max_steps,
         networks=run.networks,
+        observation_keys=None if observation_keys is None else list(observation_keys),
     )
 
 
 def check_observation(run: EvaluatedRun, env: EnvBase) -> None:
-    """Raises a ``ValueError`` when the policy does not take the env's observation."""
-    key = run.networks.observation_key
-    expected = list(run.networks.observation_shape)
-    task = f"{run.env.family} task {run.env.name}"
-    if key not in env.observation_spec.keys(True):
-        raise ValueError(
-            f"the policy (trained on {run.task}) reads {key!r}, which {task} does not observe."
-        )
-    shape = list(env.observation_spec[key].shape)
-    if shape != expected:
-        raise ValueError(
-            f"the policy of {run.folder} (trained on {run.task}) takes {key!r} of shape {expected}, "
-            f"but {task} observes shape {shape}; evaluate it on the task it was trained on."
-        )
+    """Raises a one-line ``ValueError`` when the policy does not take the env's observation: its
+    key, shape (a run's policy) or the order of its concatenated entries (where recorded)."""
+    where = f" of {run.folder}" if run.folder is not None else ""
+    env_name = f"{run.env.family} task {run.env.name}" if run.env is not None else "the env of env_fn"
+    check_policy_observation(
+        env,
+        run.observation_key,
+        run.networks.observation_shape if run.networks is not None else None,
+        run.observation_keys,
+        policy=f"the policy{where} (trained on {run.task})" if run.networks is not None else "the policy",
+        env_name=env_name,
+    )
 
 
 def check_settings(cfg: DictConfig) -> None:
@@ -215,96 +330,3 @@ def check_settings(cfg: DictConfig) -> None:
         value = cfg[key]
         if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 1):
             raise ValueError(f"{key}={value!r} is not allowed: {key} must be null or an integer >= 1.")
-
-
-def write_csv(path: Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> Path:
-    """Writes ``rows`` (dicts) with the given columns, in that order."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=list(columns))
-        writer.writeheader()
-        writer.writerows(rows)
-    return path
-
-
-def plot_sweeps(
-    rows: Sequence[Mapping[str, Any]], sweeps: Sequence[PerturbationSweep], path: Path, title: str
-) -> Path:
-    """One panel per sweep: mean return (and success rate) over episodes, with 90% intervals."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    measures = ["return"] + (["success"] if "success" in rows[0] else [])
-    figure, axes = plt.subplots(
-        len(measures), len(sweeps), figsize=(3.6 * len(sweeps), 2.8 * len(measures)), squeeze=False
-    )
-    for column, sweep in enumerate(sweeps):
-        for row_index, measure in enumerate(measures):
-            axis = axes[row_index, column]
-            values = [
-                [
-                    r[measure]
-                    for r in rows
-                    if r["perturbation"] == sweep.name and r["level"] == level
-                ]
-                for level in sweep.levels
-            ]
-            means = np.array([np.mean(v) for v in values])
-            half_widths = np.array(
-                [mean_confidence_interval(v)[1] if len(v) > 1 else 0.0 for v in values]
-            )
-            axis.plot(sweep.levels, means, marker="o")
-            axis.fill_between(sweep.levels, means - half_widths, means + half_widths, alpha=0.2)
-            axis.set_xlabel(sweep.label)
-            axis.set_ylabel("success rate" if measure == "success" else "return")
-    figure.suptitle(title)
-    figure.tight_layout()
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
-    return path
-
-
-def write_trajectory_metrics(
-    out: Path,
-    labels: Mapping[str, Any],
-    states: np.ndarray,
-    actions: np.ndarray,
-    cfg: DictConfig,
-    *,
-    plot_steps: int,
-) -> None:
-    """Writes compressibility.csv, predictability.csv, trajectory.csv (the first trajectory) and
-    trajectories.png of the ``[N, T, dim]`` states and actions of the measured trajectories."""
-    sizes = trajectory_compressibility(zip(states, actions, strict=True))
-    write_csv(
-        out / "compressibility.csv",
-        [
-            {**labels, "trajectory": i, "steps": states.shape[1], "compressed_bytes": int(size)}
-            for i, size in enumerate(sizes)
-        ],
-        (*labels, "trajectory", "steps", "compressed_bytes"),
-    )
-    nll = action_predictability(actions, horizons=tuple(cfg.horizons), epochs=cfg.predictor_epochs, seed=cfg.seed)
-    write_csv(
-        out / "predictability.csv",
-        [{**labels, "horizon": horizon, "nll": value} for horizon, value in nll.items()],
-        (*labels, "horizon", "nll"),
-    )
-    state_columns = [f"state_{i}" for i in range(states.shape[2])]
-    action_columns = [f"action_{i}" for i in range(actions.shape[2])]
-    first_trajectory = [
-        {**labels, "step": t, **dict(zip(state_columns, state, strict=True)), **dict(zip(action_columns, action, strict=True))}
-        for t, (state, action) in enumerate(zip(states[0].tolist(), actions[0].tolist(), strict=True))
-    ]
-    write_csv(out / "trajectory.csv", first_trajectory, (*labels, "step", *state_columns, *action_columns))
-    method = labels["method"]
-    plot_trajectories(
-        {method: states[0]},
-        {method: actions[0]},
-        out / "trajectories.png",
-        state_dims=tuple(range(min(2, states.shape[2]))),
-        action_dims=tuple(range(min(2, actions.shape[2]))),
-        num_steps=plot_steps,
-    )
