@@ -20,7 +20,7 @@ from torchrl_mtc.envs import PAPER_SWEEPS, SWEEPS, PerturbationSweep, env_suite,
 from torchrl_mtc.evaluation import check_observation as check_policy_observation
 from torchrl_mtc.modules.spec import NetworkSpec
 from torchrl_mtc.training import CheckpointManager, actor_from_payload, load_policy, network_spec
-from torchrl_mtc.training.policy_file import observation_keys, policy_metadata
+from torchrl_mtc.training.policy_file import policy_metadata, recorded_observation_keys
 
 # Launchers such as submitit run each job in a fresh interpreter that unpickles it and imports
 # the recipes' helper modules; it inherits this environment, so their folder goes on its path.
@@ -148,6 +148,12 @@ def load_run(run: str) -> EvaluatedRun:
         perturbation = OmegaConf.to_container(run_config.get("perturbation") or {}, resolve=True)
     else:
         metadata = policy_metadata(payload, ("task", "algo", "seed", "env"), source)
+        missing = [key for key in ("name", "family", "task", "episode_length") if key not in metadata["env"]]
+        if missing:
+            raise ValueError(
+                f"the metadata 'env' of {source} lacks {missing}; it is the task's config, as in "
+                "configs/env/<family>/<task>.yaml."
+            )
         env_config, perturbation = OmegaConf.create(metadata["env"]), {}
     return EvaluatedRun(
         actor=actor,
@@ -161,7 +167,7 @@ def load_run(run: str) -> EvaluatedRun:
         method=str(metadata["algo"]),
         seed=int(metadata["seed"]),
         folder=folder,
-        observation_keys=observation_keys(payload),
+        observation_keys=recorded_observation_keys(payload),
     )
 
 

@@ -27,7 +27,7 @@ from torchrl_mtc.training import load_policy, policy_payload, save_policy
 from torchrl_mtc.training.checkpoint import atomic_torch_save
 
 sys.path.insert(0, str(RECIPES))
-from evaluate_utils import load_policy_to_evaluate  # noqa: E402
+from evaluate_utils import load_policy_to_evaluate, load_run  # noqa: E402
 
 sys.path.remove(str(RECIPES))
 
@@ -98,8 +98,7 @@ def test_a_plain_torchrl_actor_evaluates_alike_from_python_and_the_command_line(
     )
     assert result.returncode == 0, result.stderr[-3000:]
     for name in names:
-        if name.endswith(".csv"):
-            assert (tmp_path / "cli" / name).read_bytes() == (tmp_path / "python" / name).read_bytes(), name
+        assert (tmp_path / "cli" / name).read_bytes() == (tmp_path / "python" / name).read_bytes(), name
 
     # the returns are those of a plain TorchRL rollout of the same batched env
     env = SerialEnv(2, functools.partial(env_fn, {"mass_scale": 0.5}))
@@ -236,6 +235,10 @@ def test_a_policy_file_names_what_it_lacks(tmp_path):
         f"the metadata of {tmp_path / 'no_task.pt'} lacks 'task'; give save_policy metadata with "
         "['task', 'algo', 'seed', 'env'] (see torchrl_mtc.training.policy_file.METADATA_KEYS)."
     ]
+    payload["metadata"] = {"task": "finger_spin", "algo": "sac", "seed": 0, "env": {"family": "dmc", "task": "spin"}}
+    atomic_torch_save(payload, tmp_path / "no_env_name.pt")
+    with pytest.raises(ValueError, match=r"the metadata 'env' of .*no_env_name\.pt lacks \['name', 'episode_length'\]"):
+        load_run(str(tmp_path / "no_env_name.pt"))
 
 
 def test_make_env_orders_the_observation_as_asked():

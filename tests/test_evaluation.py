@@ -246,6 +246,7 @@ def test_evaluate_rejects_bad_inputs(trained_run: Path, tmp_path: Path) -> None:
     OmegaConf.save(config, wrong / "config.yaml")
     os.symlink(trained_run / "policy.pt", wrong / "policy.pt")
     run = load_run(str(wrong))
+    assert run.observation_keys == ("position", "velocity", "touch")  # recorded by training: dm_control's order
     env = make_env_fn(run, 10)({})
     with pytest.raises(
         ValueError,

@@ -14,8 +14,8 @@ The file also records the actor's modules (their names and classes: an activatio
 and the env entries its observation concatenates, in order. Weights of the same keys and shapes
 from another network (a Tanh MLP where the spec builds ReLU) then refuse to load instead of
 acting otherwise, and an evaluation env that orders the entries otherwise is refused
-(:func:`observation_keys`). Files of version 3, written by this library's training before these
-records existed, load as before.
+(:func:`recorded_observation_keys`). Files of version 3, written by this library's training
+before these records existed, load as before.
 """
 
 from __future__ import annotations
@@ -44,8 +44,8 @@ PAYLOAD_KEYS = ("format", "version", "networks", "action_low", "action_high", "s
 METADATA_KEYS = ("task", "algo", "seed", "env")
 """The metadata that ``recipes/evaluate.py`` reads: ``task`` (the task's name), ``algo`` (the
 method) and ``seed``, the labels of its rows, and ``env``, the env config of a policy file
-outside a run folder (``family``, ``task``, ``domain``, ``episode_length``, ``options``, as in
-``configs/env/<family>/<task>.yaml``)."""
+outside a run folder (``name``, ``family``, ``task``, ``episode_length``, and ``domain`` and
+``options`` where the family takes them, as in ``configs/env/<family>/<task>.yaml``)."""
 
 
 def actor_modules(actor: nn.Module) -> list[list[str]]:
@@ -181,7 +181,7 @@ def _check_weights(saved: Mapping[str, torch.Tensor], built: Mapping[str, torch.
         raise ValueError(f"{source} holds weights the rebuilt actor has not: {extra}.")
 
 
-def observation_keys(payload: Mapping[str, Any]) -> tuple[NestedKey, ...] | None:
+def recorded_observation_keys(payload: Mapping[str, Any]) -> tuple[NestedKey, ...] | None:
     """The entries that the observation of a :func:`policy_payload`'s actor concatenates, in
     order; ``None`` where the file does not record them (version 3, or not given)."""
     keys = payload.get("observation_keys")
