@@ -12,6 +12,8 @@ defaults:
   - checkpoint: default
   - logger: csv
   - perturbation: none
+  # the recipe keeps its console in the run folder's mtc_sac.log itself (recipes/run_log.py)
+  - override hydra/job_logging: none
   - _self_
 
 seed: 0

@@ -12,7 +12,6 @@ each process that trains it appends its record to ``provenance.yaml``
 from __future__ import annotations
 
 import os
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,8 +31,6 @@ RESUMABLE_KEYS = (
     "resume", "device", "compile", "compile_mode", "cudagraphs", "precision", "threads", "logger",
     "collector.total_frames", "time_estimate_updates",
 )
-# What Hydra writes into a new run folder before the recipe runs (the job's log).
-_HYDRA_FILES = {"mtc_sac.log"}
 
 OmegaConf.register_new_resolver("run_dir", lambda resume, default: resume or default, replace=True)
 
@@ -178,6 +175,6 @@ def _save_atomically(cfg: DictConfig, path: Path) -> None:
 
 
 def _remove_if_unused(run_dir: Path) -> None:
-    """Deletes a new run folder that holds nothing but Hydra's log (the run never started)."""
-    if run_dir.is_dir() and {p.name for p in run_dir.iterdir()} <= _HYDRA_FILES:
-        shutil.rmtree(run_dir)
+    """Deletes the new run folder Hydra made when the run never started (it is empty)."""
+    if run_dir.is_dir() and not any(run_dir.iterdir()):
+        run_dir.rmdir()

@@ -148,6 +148,24 @@ class TrainingRun:
                                   policy_metadata(self.cfg)),
         )
 
+    def stop(self) -> None:
+        """Checkpoints the frames trained since the last checkpoint and releases the run folder."""
+        if self.checkpoints.latest_frames() < self.progress.frames:
+            self.checkpoint()
+        self.folder.lock.release()
+
+    def resume_line(self, *, interrupted_again: bool = False) -> str:
+        """What an interrupted run says: the frame it stopped at and how to resume it (and, when
+        a second signal cut the checkpoint short, the frame the resume continues from)."""
+        line = (
+            f"interrupted at frame {self.progress.frames}; resume with: python recipes/mtc_sac.py "
+            f"resume={self.folder.path}"
+        )
+        resumed_from = self.checkpoints.latest_frames()
+        if interrupted_again and resumed_from < self.progress.frames:
+            line += f" (it continues from frame {resumed_from}, the last checkpoint)"
+        return line
+
     def finish(self) -> None:
         """Writes ``policy.pt`` and ``learning_curve.png`` and releases the run folder."""
         cfg, path = self.cfg, self.folder.path

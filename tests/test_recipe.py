@@ -279,3 +279,82 @@ def test_pixel_task_trains_end_to_end(tmp_path):
     pixels = torch.randint(0, 256, (2, 9, 84, 84), dtype=torch.uint8)
     action_dim = payload["action_low"].numel()
     assert actor(TensorDict({"pixels": pixels}, [2]))["action"].shape == (2, action_dim) == (2, 2)
+
+
+def start_recipe(run_dir: Path, console: Path, *overrides: str) -> tuple[subprocess.Popen, str]:
+    """Starts a tiny run in its own process group (as a terminal's foreground job), stderr to
+    ``console``; returns the process and the first line it printed."""
+    process = subprocess.Popen(
+        [sys.executable, str(RECIPE), *TINY, *overrides, f"hydra.run.dir={run_dir}"],
+        cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=console.open("w"), text=True, start_new_session=True,
+    )
+    return process, process.stdout.readline().rstrip("\n")
+
+
+def wait_for_row(process: subprocess.Popen, run_dir: Path, frames: int) -> None:
+    deadline = time.time() + 240
+    while time.time() < deadline and process.poll() is None:
+        if (run_dir / "metrics.csv").exists() and any(int(row["frames"]) >= frames for row in read_metrics(run_dir)):
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"no metrics row at frame {frames} (exit status {process.poll()})")
+
+
+@pytest.mark.slow
+def test_ctrl_c_checkpoints_says_how_to_resume_and_the_resume_loses_no_row(tmp_path):
+    run_dir, console = tmp_path / "run", tmp_path / "stderr.txt"
+    process, first = start_recipe(run_dir, console, "algo.history_length=2", "collector.num_envs=2",
+                                  "collector.frames_per_batch=2", "collector.total_frames=1000", "eval.interval_frames=1000",
+                                  "checkpoint.interval_frames=1000")
+    assert first == f"run folder: {run_dir}"
+    wait_for_row(process, run_dir, 400)
+    os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C does: the recipe and its env workers
+    stdout, _ = process.communicate(timeout=120)
+    assert process.returncode == 130
+    (line,) = [line for line in stdout.splitlines() if line.startswith("interrupted")]
+    frames = int(line.split()[3].rstrip(";"))
+    assert line == f"interrupted at frame {frames}; resume with: python recipes/mtc_sac.py resume={run_dir}"
+    assert 400 <= frames < 1000
+    printed = stdout + console.read_text()
+    assert "Traceback" not in printed and "KeyboardInterrupt" not in printed
+    assert safe_load(run_dir / "checkpoints" / f"checkpoint_{frames:012d}.pt")["frames"] == frames
+
+    run_recipe(run_dir, f"resume={run_dir}")
+    rows = check_run_folder(run_dir, 1000, 2)
+    assert [int(row["frames"]) for row in rows] == list(range(100, 1001, 100))  # each row once
+    updates = [int(row["updates"]) for row in rows]
+    assert updates == sorted(updates) and updates[-1] == 1000 - 200 + 2
+
+
+@pytest.mark.slow
+def test_a_second_sigterm_exits_at_once_and_the_run_resumes(tmp_path):
+    run_dir, console = tmp_path / "run", tmp_path / "stderr.txt"
+    process, _ = start_recipe(run_dir, console, "algo.history_length=2", "collector.total_frames=600",
+                              "eval.interval_frames=600", "checkpoint.interval_frames=200")
+    wait_for_row(process, run_dir, 300)
+    process.send_signal(signal.SIGTERM)
+    process.send_signal(signal.SIGTERM)
+    stdout, _ = process.communicate(timeout=60)
+    assert process.returncode == 143
+    assert "Traceback" not in stdout + console.read_text()
+    (line,) = [line for line in stdout.splitlines() if line.startswith("interrupted")]
+    assert f"resume with: python recipes/mtc_sac.py resume={run_dir}" in line
+    run_recipe(run_dir, f"resume={run_dir}")
+    assert [int(row["frames"]) for row in read_metrics(run_dir)] == list(range(100, 601, 100))
+
+
+def test_the_first_line_names_the_run_folder_whose_log_holds_the_console(tmp_path):
+    overrides = ["algo.history_length=2", "collector.total_frames=300", "eval.interval_frames=300",
+                 "checkpoint.interval_frames=300", "time_estimate_updates=20"]
+    first = run_recipe(tmp_path / "run", *overrides)
+    run_dir = Path(first.stdout.splitlines()[0].removeprefix("run folder: "))
+    assert run_dir == tmp_path / "run"
+    resumed = run_recipe(run_dir, f"resume={run_dir}")  # finished already: it adds its lines all the same
+    logged = [line.split(" INFO ", 1)[1] for line in (run_dir / "mtc_sac.log").read_text().splitlines()
+              if " INFO " in line]
+    # the console's lines but TorchRL's own (its logger writes to the console alone)
+    console = [line for result in (first, resumed) for line in result.stdout.splitlines() if "[torchrl]" not in line]
+    assert logged == console
+    assert console[0] == console[-1] == f"run folder: {run_dir}"
+    assert console.count(f"run folder: {run_dir}") == 4  # at the start and the end of both
+    assert sum(line.startswith("time estimate: 20 updates in") for line in console) == 1

@@ -161,6 +161,11 @@ class CheckpointManager:
         checkpoints = self.checkpoints()
         return checkpoints[-1] if checkpoints else None
 
+    def latest_frames(self) -> int:
+        """The frames of the newest checkpoint, where a resume continues (0 without one)."""
+        latest = self.latest()
+        return 0 if latest is None else int(CHECKPOINT_PATTERN.match(latest.name).group(1))
+
     def load_latest(self) -> dict[str, Any] | None:
         """The newest checkpoint that loads; a damaged newer one is skipped with a warning."""
         found = self.load_latest_readable()
