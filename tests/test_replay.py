@@ -3,6 +3,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import inspect  # noqa: E402
+import json  # noqa: E402
 import math  # noqa: E402
 import pickle  # noqa: E402
 import warnings  # noqa: E402
@@ -22,14 +23,18 @@ from torchrl.envs import (  # noqa: E402
     TransformedEnv,
 )
 
+from tests.test_pixels import _filled, rollout  # noqa: E402, F401 (a fixture)
 from torchrl_mtc.data import (  # noqa: E402
     DumpFormatError,
+    FramePool,
     HistoryReplayBuffer,
     HistorySliceSampler,
     as_slices,
     make_history_replay_buffer,
+    make_pixel_slice_replay_buffer,
     make_slice_replay_buffer,
 )
+from torchrl_mtc.data.safe_dump import load_state, save_state  # noqa: E402
 from torchrl_mtc.envs import make_env  # noqa: E402
 from torchrl_mtc.modules import make_mtc_networks  # noqa: E402
 from torchrl_mtc.objectives import make_loss  # noqa: E402
@@ -337,6 +342,94 @@ def test_dump_and_load_restore_the_buffer(tmp_path, memmap):
         torch.manual_seed(seed)
         assert (restored.sample() == expected).all()
     assert_whole_histories(restored.sample(), restored, 5)
+
+
+def _tensor_shapes(dump):
+    """``{path of a tensor in the dump's state: its shape}``, read from ``dump.json``."""
+    shapes = {}
+
+    def walk(node, path):
+        if isinstance(node, dict) and "__tensor__" in node:
+            shapes[path] = node["__tensor__"]["shape"]
+        elif isinstance(node, dict):
+            for key, value in node.items():
+                walk(value, f"{path}.{key}" if path else key)
+        elif isinstance(node, list):
+            for position, value in enumerate(node):
+                walk(value, f"{path}.{position}")
+
+    walk(json.loads((dump / "dump.json").read_text())["state"], "")
+    return shapes
+
+
+def _as_old_dump(lean, old, capacity):
+    """``lean`` rewritten as the code before lean dumps wrote it: the sampler's links at capacity."""
+    state = load_state(lean)
+    sampler = state["sampler"]
+    filled = sampler["previous"].numel()
+    sampler["previous"] = torch.cat([sampler["previous"], torch.arange(filled, capacity)])
+    sampler["written_at"] = torch.cat([sampler["written_at"], torch.full((capacity - filled,), -1)])
+    save_state(old, state)
+
+
+def test_a_dump_holds_the_filled_slots_only_and_a_full_one_of_old_still_loads(tmp_path):
+    capacity = 100_000
+    batches = collector_batches([[5, 2, 9], [13], [1, 4, 30]], 10, 9)
+    buffer = _filled_state_buffer(batches[:6], capacity=capacity)
+    buffer.sample()
+    buffer.extend(batches[6])  # dumped before the sampler links it
+    buffer.dumps(tmp_path / "lean")
+    stored = len(buffer)
+    shapes = _tensor_shapes(tmp_path / "lean")
+    linked = stored - batches[6].numel()  # the last batch waits for the next sample to be linked
+    assert shapes["sampler.previous"] == shapes["sampler.written_at"] == [linked]
+    assert all(not shape or shape[0] <= stored for shape in shapes.values()), shapes
+    assert sum(p.stat().st_size for p in (tmp_path / "lean").rglob("*.bin")) < capacity  # bytes
+    _as_old_dump(tmp_path / "lean", tmp_path / "old", capacity)
+
+    restored = [_filled_state_buffer([], capacity=capacity) for _ in range(2)]
+    restored[0].loads(tmp_path / "lean")
+    restored[1].loads(tmp_path / "old")
+    for rb in (buffer, *restored):
+        rb.extend(batches[7])
+        rb.extend(batches[8])
+    for seed in range(3):
+        torch.manual_seed(seed)
+        expected = buffer.sample()
+        for rb in restored:
+            torch.manual_seed(seed)
+            assert (rb.sample() == expected).all()
+
+
+def test_a_pixel_dump_holds_the_written_frames_only_and_a_full_one_of_old_still_loads(rollout, tmp_path):  # noqa: F811
+    def make():
+        return make_pixel_slice_replay_buffer(40, 3, 8, frame_capacity=600, pixels_key="pixels")
+
+    buffer = _filled(make(), rollout[:2])
+    buffer.dumps(tmp_path / "lean")
+    pool = next(t for t in buffer.transform if isinstance(t, FramePool))
+    shapes = _tensor_shapes(tmp_path / "lean")
+    (frames,) = [shape for path, shape in shapes.items() if path.endswith("frames")]
+    (slot_ids,) = [shape for path, shape in shapes.items() if path.endswith("slot_ids")]
+    assert frames[0] == slot_ids[0] == pool.frames_written < 600
+    state = load_state(tmp_path / "lean")  # as the code before lean dumps wrote it: the whole pool
+    (key,) = [key for key in state["transform"] if key.endswith("_extra_state")]
+    extra = state["transform"][key]
+    extra["frames"] = torch.cat([extra["frames"], extra["frames"].new_zeros(600 - frames[0], *frames[1:])])
+    extra["slot_ids"] = torch.cat([extra["slot_ids"], torch.full((600 - frames[0],), -1)])
+    save_state(tmp_path / "old", state)
+
+    restored = [make(), make()]
+    restored[0].loads(tmp_path / "lean")
+    restored[1].loads(tmp_path / "old")
+    for rb in (buffer, *restored):  # trajectories open in the pool go on after the dump
+        rb.extend(rollout[2])
+    for seed in range(3):
+        torch.manual_seed(seed)
+        expected = buffer.sample()
+        for rb in restored:
+            torch.manual_seed(seed)
+            assert (rb.sample() == expected).all()
 
 
 def test_loads_never_unpickles(tmp_path, monkeypatch):

@@ -251,12 +251,16 @@ class HistorySliceSampler(Sampler):
         return trajectories.long(), done.bool()
 
     def state_dict(self) -> dict[str, Any]:
+        """The sampler's state; the per-slot links up to the last slot written only (the
+        slots after it link to themselves, unwritten, as :meth:`_cover` makes them)."""
         open_trajectories = [(trajectory, *tail) for trajectory, tail in self._open.items()]
+        written = torch.nonzero(self._written_at >= 0)
+        filled = int(written[-1]) + 1 if written.numel() else 0
         return {
             "slice_len": self.slice_len,
             "writes": self._writes,
-            "previous": self._previous.clone(),
-            "written_at": self._written_at.clone(),
+            "previous": self._previous[:filled].clone(),
+            "written_at": self._written_at[:filled].clone(),
             "open": torch.tensor(open_trajectories, dtype=torch.long).reshape(-1, 3),
             "pending": torch.cat([torch.empty(0, dtype=torch.long), *self._pending]),
         }

@@ -133,11 +133,12 @@ class FramePool(Transform):
         heads = torch.empty(0, self.frame_stack, dtype=torch.long)
         if trajectories:
             heads = torch.stack([self._open[trajectory] for trajectory in trajectories])
+        filled = min(self._written, self.capacity)  # frames live at id % capacity: a prefix
         return {
             "capacity": self.capacity,
             "frame_stack": self.frame_stack,
-            "frames": self._frames,
-            "slot_ids": self._slot_ids,
+            "frames": None if self._frames is None else self._frames[:filled],
+            "slot_ids": self._slot_ids[:filled],
             "frames_written": self._written,
             "open_trajectories": torch.tensor(trajectories, dtype=torch.long),
             "open_heads": heads,
@@ -157,12 +158,15 @@ class FramePool(Transform):
             else:
                 if (
                     self._frames is None
-                    or self._frames.shape != frames.shape
+                    or self._frames.shape[1:] != frames.shape[1:]
                     or self._frames.dtype != frames.dtype
                 ):
                     self._allocate(frames.shape[1:], frames.dtype)
-                self._frames.copy_(frames)
-            self._slot_ids.copy_(state["slot_ids"])
+                # a dump holds the filled slots (one of an earlier release, all of them)
+                self._frames[: len(frames)].copy_(frames)
+            slot_ids = state["slot_ids"]
+            self._slot_ids.fill_(-1)
+            self._slot_ids[: len(slot_ids)].copy_(slot_ids)
             self._written = int(state["frames_written"])
             self._open = dict(
                 zip(state["open_trajectories"].tolist(), state["open_heads"].clone(), strict=True)
