@@ -192,10 +192,12 @@ def save_checkpoint(
 
 
 def _dump_size(replay: ReplayBuffer) -> int:
-    """Bytes of a replay dump: the storage's tensors and the tensors of its transforms' state
-    (a pixel buffer's frame pool), plus a margin for the metadata."""
+    """Bytes of a replay dump: the stored part of the storage's tensors and the tensors of its
+    transforms' state (a pixel buffer's frame pool), plus a margin for the metadata."""
     storage = replay.storage
-    size = int(storage._storage.bytes()) if getattr(storage, "initialized", False) else 0
+    size = 0
+    if getattr(storage, "initialized", False):
+        size = int(storage._storage.bytes()) * len(storage) // storage.max_size
     for transform in replay.transform:
         size += sum(
             value.numel() * value.element_size()
