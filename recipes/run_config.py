@@ -330,6 +330,12 @@ def _selected(cfg: DictConfig, key: str) -> Any:
     return OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value
 
 
+def _multiples_near(key: str, value: int, step: int) -> str:
+    """``key=<multiple of step below value> or key=<the one above>`` (the one above alone for none below)."""
+    below, above = value // step * step, (value // step + 1) * step
+    return f"{key}={below} or {key}={above}" if below > 0 else f"{key}={above}"
+
+
 def _check_consistency(cfg: DictConfig) -> None:
     if cfg.env.batch_size % cfg.algo.trained_positions:
         raise ValueError(
@@ -349,19 +355,21 @@ def _check_consistency(cfg: DictConfig) -> None:
             f"a batch of env.batch_size={cfg.env.batch_size} transitions in slices of {slice_length} "
             f"steps needs {needed} stored transitions, more than replay.capacity={cfg.replay.capacity}."
         )
-    step = cfg.collector.frames_per_batch
-    if step % cfg.collector.num_envs:
+    step, envs = cfg.collector.frames_per_batch, cfg.collector.num_envs
+    if step % envs:
         raise ValueError(
-            f"collector.frames_per_batch={step} is not a multiple of collector.num_envs="
-            f"{cfg.collector.num_envs}: each batch holds the same number of steps of every env."
+            f"collector.frames_per_batch={step} is not a multiple of collector.num_envs={envs}: "
+            f"each batch holds the same number of steps of every env; use "
+            f"{_multiples_near('collector.frames_per_batch', step, envs)} (its default is num_envs)."
         )
     for name in ("collector.total_frames", "collector.init_random_frames", "eval.interval_frames",
                  "checkpoint.interval_frames", "logger.interval_frames"):
         value = OmegaConf.select(cfg, name)
         if value % step:
             raise ValueError(
-                f"{name}={value} is not a multiple of collector.frames_per_batch={step}: "
-                "the collector reports frames in batches of that size."
+                f"{name}={value} is not a multiple of collector.frames_per_batch={step}: the "
+                f"collector reports frames in batches of that size; use "
+                f"{_multiples_near(name, value, step)}."
             )
     if cfg.collector.init_random_frames < slice_length:
         raise ValueError(

@@ -215,6 +215,12 @@ def test_unknown_env_lists_the_available_ones(tmp_path):
     [
         (["algo.history_length=8", "env.episode_length=5"], "algo.history_length=8 is longer than an episode"),
         (["collector.frames_per_batch=7"], "is not a multiple of collector.frames_per_batch=7"),
+        (["collector.num_envs=3"], "collector.total_frames=1000000 is not a multiple of collector.frames_per_batch=3: "
+         "the collector reports frames in batches of that size; use collector.total_frames=999999 or "
+         "collector.total_frames=1000002."),
+        (["collector.num_envs=2", "collector.frames_per_batch=3"], "collector.frames_per_batch=3 is not a multiple of "
+         "collector.num_envs=2: each batch holds the same number of steps of every env; use "
+         "collector.frames_per_batch=2 or collector.frames_per_batch=4 (its default is num_envs)."),
         (["env.batch_size=0"], "env.batch_size=0 is not allowed: env.batch_size must be an integer >= 1"),
         (["replay.capacity=10"], "more than replay.capacity=10"),
     ],
@@ -239,8 +245,9 @@ def test_resume_with_another_config_is_refused(tmp_path):
 
 @pytest.mark.slow
 def test_parallel_envs_train_and_a_second_writer_is_refused(tmp_path):
-    overrides = ["algo.history_length=2", "collector.num_envs=2", "collector.frames_per_batch=2",
-                 "collector.total_frames=400", "eval.interval_frames=400", "checkpoint.interval_frames=400"]
+    # collector.frames_per_batch follows collector.num_envs: one step of each env per batch
+    overrides = ["algo.history_length=2", "collector.num_envs=2", "collector.total_frames=400",
+                 "eval.interval_frames=400", "checkpoint.interval_frames=400"]
     run_recipe(tmp_path, *overrides)
     rows = check_run_folder(tmp_path, 400, 2)
     assert int(rows[-1]["updates"]) == 400 - 200 + 2  # two updates per two-frame batch
@@ -304,7 +311,7 @@ def wait_for_row(process: subprocess.Popen, run_dir: Path, frames: int) -> None:
 def test_ctrl_c_checkpoints_says_how_to_resume_and_the_resume_loses_no_row(tmp_path):
     run_dir, console = tmp_path / "run", tmp_path / "stderr.txt"
     process, first = start_recipe(run_dir, console, "algo.history_length=2", "collector.num_envs=2",
-                                  "collector.frames_per_batch=2", "collector.total_frames=1000", "eval.interval_frames=1000",
+                                  "collector.total_frames=1000", "eval.interval_frames=1000",
                                   "checkpoint.interval_frames=1000")
     assert first == f"run folder: {run_dir}"
     wait_for_row(process, run_dir, 400)
