@@ -129,6 +129,23 @@ def make_logger(cfg: DictConfig, run_dir: Path) -> Logger | None:
     return get_logger(cfg.logger.backend, logger_name=str(run_dir), experiment_name=cfg.run_name, **extra)
 
 
+#: The constraints' multipliers and what they bound: MTC's alpha and bound, RPC's lambda and kl, the
+#: entropy temperature beta.
+DUAL_COLUMNS = frozenset({"alpha", "beta", "lambda", "bound", "bound_state", "bound_action", "kl"})
+
+
+def metric_tag(column: str) -> str:
+    """The logger's name of a ``metrics.csv`` column, in its dashboard group (TensorBoard, W&B
+    and MLflow show one section per prefix): ``eval/return``, ``loss/qvalue``, ``dual/alpha``,
+    ``train/fps``, ..."""
+    for group in ("eval", "loss"):
+        if column.startswith(f"{group}_"):
+            return f"{group}/{column.removeprefix(f'{group}_')}"
+    if column in DUAL_COLUMNS:
+        return f"dual/{column}"
+    return f"train/{column.removeprefix('train_')}"
+
+
 def policy_metadata(cfg: DictConfig) -> dict[str, Any]:
     """What a policy file says about the run that trained it (its env settings included)."""
     return {

@@ -15,6 +15,7 @@ from mtc_sac_utils import (
     make_network_spec,
     make_replay,
     make_task_env,
+    metric_tag,
     policy_metadata,
     seed_everything,
 )
@@ -123,7 +124,8 @@ class TrainingRun:
         self.metrics.append(row)
         if self.logger is not None:
             for key, value in row.items():
-                self.logger.log_scalar(key, value, step=self.progress.frames)
+                if key != "frames":  # the step of every value
+                    self.logger.log_scalar(metric_tag(key), value, step=self.progress.frames)
 
     def evaluate(self) -> None:
         """Runs the evaluation episodes and logs their returns with the row so far."""

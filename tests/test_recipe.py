@@ -365,3 +365,18 @@ def test_the_first_line_names_the_run_folder_whose_log_holds_the_console(tmp_pat
     assert console[0] == console[-1] == f"run folder: {run_dir}"
     assert console.count(f"run folder: {run_dir}") == 4  # at the start and the end of both
     assert sum(line.startswith("time estimate: 20 updates in") for line in console) == 1
+
+
+@pytest.mark.slow
+def test_tensorboard_tags_are_grouped_and_metrics_keep_their_columns(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run_recipe(tmp_path, "algo.history_length=2", "collector.total_frames=300", "eval.interval_frames=300",
+               "checkpoint.interval_frames=300", "logger=tensorboard")
+    (events,) = {path.parent for path in tmp_path.rglob("events.out.tfevents.*")}
+    tags = set(EventAccumulator(str(events)).Reload().Tags()["scalars"])
+    assert {"eval/return", "eval/return_std", "train/return", "train/fps", "loss/qvalue", "loss/actor",
+            "dual/alpha", "dual/beta", "dual/bound"} <= tags
+    assert all(tag.split("/")[0] in ("train", "eval", "loss", "dual") for tag in tags)
+    columns = read_metrics(tmp_path)[0].keys()
+    assert {"eval_return", "train_return", "loss_qvalue", "alpha", "beta", "bound"} <= set(columns)
