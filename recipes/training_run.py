@@ -15,6 +15,7 @@ from mtc_sac_utils import (
     make_network_spec,
     make_replay,
     make_task_env,
+    metric_tag,
     policy_metadata,
     seed_everything,
 )
@@ -126,7 +127,8 @@ class TrainingRun:
         self.metrics.append(row)
         if self.logger is not None:
             for key, value in row.items():
-                self.logger.log_scalar(key, value, step=self.progress.frames)
+                if key != "frames":  # the step of every value
+                    self.logger.log_scalar(metric_tag(key), value, step=self.progress.frames)
 
     def evaluate(self) -> None:
         """Runs the evaluation episodes and logs their returns with the row so far."""
@@ -150,6 +152,24 @@ class TrainingRun:
             policy=policy_payload(self.spec, self.networks.actor, self.train_env.action_spec_unbatched,
                                   policy_metadata(self.cfg), observation_keys=self.observation_keys),
         )
+
+    def stop(self) -> None:
+        """Checkpoints the frames trained since the last checkpoint and releases the run folder."""
+        if self.checkpoints.latest_frames() < self.progress.frames:
+            self.checkpoint()
+        self.folder.lock.release()
+
+    def resume_line(self, *, interrupted_again: bool = False) -> str:
+        """What an interrupted run says: the frame it stopped at and how to resume it (and, when
+        a second signal cut the checkpoint short, the frame the resume continues from)."""
+        line = (
+            f"interrupted at frame {self.progress.frames}; resume with: python recipes/mtc_sac.py "
+            f"resume={self.folder.path}"
+        )
+        resumed_from = self.checkpoints.latest_frames()
+        if interrupted_again and resumed_from < self.progress.frames:
+            line += f" (it continues from frame {resumed_from}, the last checkpoint)"
+        return line
 
     def finish(self) -> None:
         """Writes ``policy.pt`` and ``learning_curve.png`` and releases the run folder."""
