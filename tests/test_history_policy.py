@@ -160,7 +160,7 @@ def test_the_loss_reads_the_history_the_actor_saw():
     with torch.no_grad():
         means, _ = encoder.distribution_params(sample["observation"])
         next_means, _ = encoder.distribution_params(sample["next", "observation"][rows, steps])
-        built = loss._policy_latents(means, next_means, steps, sample["observation"])
+        built = loss.total_correlation.policy_latents(means, next_means, steps, sample["observation"])
         padding = encoder.distribution_params(torch.zeros(OBS_DIM))[0].expand(32, 2, 6)
         windows = window_latents(means, padding, steps, 3)
     torch.testing.assert_close(built[0][trained], seen[trained], rtol=0, atol=1e-6)

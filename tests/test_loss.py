@@ -198,7 +198,7 @@ def test_fused_and_unfused_passes_have_the_same_total_gradient(bound_weight, tra
     batch = slice_batch(steps=loss.slice_length)
 
     def total_gradient(fused):
-        loss.fused_predictor_pass = fused
+        loss.total_correlation.fused_predictor_pass = fused
         out = _backpropagate_every_loss(loss, batch, seed=7)
         return out, [p.grad.clone() for p in loss.parameters()]
 
@@ -396,7 +396,7 @@ def test_bf16_precision_stays_close_to_fp32(trained_positions):
     groups = loss.parameter_groups()
 
     def run(precision):
-        loss.precision = precision
+        loss.total_correlation.precision = precision
         out = _backpropagate_every_loss(loss, batch, seed=0)
         return out, {key: [p.grad for p in params] for key, params in groups.items()}
 
@@ -634,7 +634,7 @@ def test_every_output_key_agrees_across_predictor_passes_and_reductions(trained_
     batch.set(("collector", "mask"), mask)
 
     def run(fused, reduction):
-        loss.fused_predictor_pass, loss.reduction = fused, reduction
+        loss.total_correlation.fused_predictor_pass, loss.reduction = fused, reduction
         torch.manual_seed(3)
         return loss(batch.clone())
 

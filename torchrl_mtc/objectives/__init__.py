@@ -2,7 +2,7 @@
 
 from torchrl_mtc.objectives.curl import CURLLoss
 from torchrl_mtc.objectives.lz_sac import LZSACLoss
-from torchrl_mtc.objectives.mtc import MTCLoss, gaussian_log_prob, scale_gradient
+from torchrl_mtc.objectives.mtc import MTCLoss
 from torchrl_mtc.objectives.presets import (
     PRESETS,
     Preset,
@@ -30,6 +30,13 @@ from torchrl_mtc.objectives.sequence_priors import (
     lz4_compression_bonus,
 )
 from torchrl_mtc.objectives.spac import SPACLoss
+from torchrl_mtc.objectives.total_correlation import (
+    TotalCorrelation,
+    TotalCorrelationBound,
+    TotalCorrelationDual,
+    gaussian_log_prob,
+    scale_gradient,
+)
 
 __all__ = [
     "PRESETS",
@@ -44,6 +51,9 @@ __all__ = [
     "SACAELoss",
     "SPACLoss",
     "SequencePriorSACLoss",
+    "TotalCorrelation",
+    "TotalCorrelationBound",
+    "TotalCorrelationDual",
     "TrunkSoftUpdate",
     "gaussian_log_prob",
     "loss_parameter_groups",

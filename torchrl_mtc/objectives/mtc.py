@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import contextlib
 import math
-from contextlib import AbstractContextManager
-from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -13,16 +10,12 @@ from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModule, dispatch
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
-from torch.distributions import Distribution
 from torchrl.data import TensorSpec
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives.common import LossModule
-from torchrl.objectives.sac import compute_rsample_log_prob
-from torchrl.objectives.utils import distance_loss, hold_out_net
+from torchrl.objectives.utils import distance_loss
 
 from torchrl_mtc.modules.encoder import GaussianEncoder
-from torchrl_mtc.modules.history import window_latents
 from torchrl_mtc.modules.predictors import ActionPredictor, LatentDynamicsPredictor
 from torchrl_mtc.objectives._common import (
     OneStepTargetMixin,
@@ -33,62 +26,14 @@ from torchrl_mtc.objectives._common import (
     next_key,
     resolve_target_entropy,
 )
+from torchrl_mtc.objectives.total_correlation import (
+    TotalCorrelation,
+    TotalCorrelationBound,
+    TotalCorrelationDual,
+    float32,
+)
 
-_HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 _LOSS_FUNCTIONS = ("l1", "l2", "smooth_l1")
-_PRECISIONS = ("fp32", "bf16")
-
-
-def gaussian_log_prob(value: Tensor, loc: Tensor, scale: Tensor) -> Tensor:
-    """Log-density of a diagonal Gaussian, summed over the last dimension."""
-    return (-0.5 * ((value - loc) / scale).pow(2) - scale.log() - _HALF_LOG_2PI).sum(-1)
-
-
-def scale_gradient(value: Tensor, scale: Tensor) -> Tensor:
-    """Returns ``value`` unchanged whose backward multiplies the incoming gradient by ``scale``."""
-    detached = value.detach()
-    return detached + scale * (value - detached)
-
-
-@dataclass
-class _Samples(PolicySamples):
-    r"""What the one encoder call and the one policy call of an update sample: the policy's
-    samples at the latents of each trained step, ``[B, K]`` rows, and these latents.
-
-    ``T`` is the slice length and ``K`` the number of trained steps t of each slice.
-
-    Attributes:
-        z_history: :math:`z_{1:T}` of each slice, ``[B, T, dz]``.
-        z_next: :math:`z_{t+1}` of each trained step, ``[B, K, dz]``.
-        log_f_next: :math:`\log f_\theta(z_{t+1} \mid s_{t+1})`, ``[B, K]``.
-    """
-
-    z_history: Tensor
-    z_next: Tensor
-    log_f_next: Tensor
-
-
-@dataclass
-class _Bound:
-    r"""The total-correlation bound of each trained transition, ``[B, K]`` each.
-
-    Attributes:
-        value: :math:`\mathrm{sg}(C)`, the regulariser of the reward and the dual.
-        state: :math:`\mathrm{sg}(C_z)`.
-        action: :math:`\mathrm{sg}(C_a)`.
-        for_actor: :math:`C` with the gradient ``loss_actor`` carries into encoder and policy.
-        action_log_prob: :math:`\log\pi` at the action :math:`C_a` reads (fresh or stored).
-        log_q_eta: :math:`\log q_\eta(z_{t+1} \mid z_{1:t}, a_{1:t})` for ``loss_predictor``.
-        log_q_chi: :math:`\log q_\chi(\cdot \mid z_{1:t}, a_{1:t-1})` for ``loss_predictor``.
-    """
-
-    value: Tensor
-    state: Tensor
-    action: Tensor
-    for_actor: Tensor
-    action_log_prob: Tensor
-    log_q_eta: Tensor
-    log_q_chi: Tensor
 
 
 class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
@@ -111,6 +56,8 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
         C_a &= \log q_\chi(\tilde a_t \mid z_{1:t}, a_{1:t-1}) - \log \pi(\tilde a_t \mid s_t) \\
         C &= (1 - m)\, C_z + m\, C_a
 
+    computed by :class:`~torchrl_mtc.objectives.TotalCorrelationBound` (:attr:`total_correlation`),
+    with alpha kept by :class:`~torchrl_mtc.objectives.TotalCorrelationDual` (:attr:`tc_dual`),
     and the output keys (``docs/loss.md`` maps every term to the paper's equations):
 
     * ``loss_qvalue`` (critic): :math:`\sum_{i=1,2} \ell(Q_i(s_t, a_t), y)` with
@@ -264,34 +211,34 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
         precision: str = "fp32",
     ) -> None:
         _check_arguments(history_length=history_length, trained_positions=trained_positions,
-                         policy_history=policy_history, bound_weight=bound_weight, alpha_init=alpha_init,
-                         fixed_alpha=fixed_alpha, entropy_init=entropy_init, loss_function=loss_function,
-                         num_qvalue_nets=num_qvalue_nets, precision=precision,
-                         dynamics_predictor=dynamics_predictor, action_predictor=action_predictor)
+                         policy_history=policy_history, entropy_init=entropy_init, loss_function=loss_function,
+                         num_qvalue_nets=num_qvalue_nets, dynamics_predictor=dynamics_predictor)
         super().__init__()
+        device = next(encoder.parameters()).device
+        bound = TotalCorrelationBound(
+            encoder, dynamics_predictor, action_predictor, policy, bound_weight=bound_weight,
+            policy_history=policy_history, fused_predictor_pass=fused_predictor_pass,
+            stored_action_bound=stored_action_bound, precision=precision, action_key=self.tensor_keys.action,
+        )
+        dual = TotalCorrelationDual(alpha_init, target_bound, fixed_alpha=fixed_alpha, device=device)
+        # Held outside the module tree: their networks and multiplier are registered here, under
+        # the names the state dicts saved before these modules existed hold.
+        self._regulariser = (bound, dual)
         self.encoder = encoder
         self.policy = policy
         self.dynamics_predictor = dynamics_predictor
-        self.action_predictor = action_predictor if bound_weight > 0 else None
+        self.action_predictor = bound.action_predictor
         self._set_twin_critic(qvalue_network, num_qvalue_nets)
-
         self.history_length = history_length
         self.trained_positions = trained_positions
         self.policy_history = policy_history
-        self.precision = precision
-        self.bound_weight = bound_weight
-        self.target_bound = target_bound
         self.loss_function = loss_function
         self.reduction = reduction
-        self.fused_predictor_pass = fused_predictor_pass
-        self.stored_action_bound = stored_action_bound
         self.fixed_alpha = fixed_alpha
-
-        device = next(encoder.parameters()).device
         if fixed_alpha:
-            self.register_buffer("tc_alpha", torch.tensor(float(alpha_init), device=device))
+            self.tc_alpha = dual.fixed_value
         else:
-            self.log_tc_alpha = nn.Parameter(torch.tensor(math.log(alpha_init), device=device))
+            self.log_tc_alpha = dual.log_alpha
         self.log_beta = nn.Parameter(torch.tensor(math.log(entropy_init), device=device))
         self.register_buffer(
             "target_entropy",
@@ -337,13 +284,35 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
         ]
         return keys if self.reduction == "none" else [*keys, "q_target_std"]
 
+    def _forward_value_estimator_keys(self, **kwargs: Any) -> None:
+        super()._forward_value_estimator_keys(**kwargs)
+        self.total_correlation.action_key = self.tensor_keys.action
+
     # ------------------------------------------------------------ parameters
     @property
+    def total_correlation(self) -> TotalCorrelationBound:
+        """The bound this loss computes, on its encoder, policy and predictors."""
+        return self._regulariser[0]
+
+    @property
+    def tc_dual(self) -> TotalCorrelationDual:
+        """alpha, :math:`I_p` and the dual loss ``loss_tc_alpha``."""
+        return self._regulariser[1]
+
+    @property
     def alpha(self) -> Tensor:
-        """The total-correlation multiplier alpha (detached)."""
-        if self.fixed_alpha:
-            return self.tc_alpha
-        return self.log_tc_alpha.detach().exp()
+        """The total-correlation multiplier alpha (detached): :attr:`tc_dual`'s."""
+        return self.tc_dual.alpha
+
+    @property
+    def bound_weight(self) -> float:
+        """m, the weight of the action term: :attr:`total_correlation`'s."""
+        return self.total_correlation.bound_weight
+
+    @property
+    def target_bound(self) -> float:
+        """:math:`I_p`: :attr:`tc_dual`'s."""
+        return self.tc_dual.target_bound
 
     @property
     def beta(self) -> Tensor:
@@ -394,8 +363,8 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
         alpha, beta = self.alpha, self.beta
         not_terminated = self._not_terminated(transition)
 
-        samples = self._encode(tensordict, transition, steps)
-        bound = self._bound(tensordict, transition, samples, steps, alpha)
+        bound = self.total_correlation(tensordict, steps, alpha)
+        samples = bound.samples.policy
         critic_params = self._critic_params(self.qvalue_network_params)
         loss_qvalue, critic = self._critic_loss(transition, samples, bound, alpha, beta, critic_params)
         losses = {
@@ -403,8 +372,8 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
             "loss_actor": self._actor_loss(
                 transition, samples, bound, not_terminated, alpha, beta, critic_params.detach()
             ),
-            "loss_predictor": -(bound.log_q_eta + bound.log_q_chi),
-            "loss_tc_alpha": self._tc_alpha_loss(bound),
+            "loss_predictor": bound.predictor_loss,
+            "loss_tc_alpha": self.tc_dual(bound.value),
             "loss_entropy": self._entropy_loss(samples),
         }
         diagnostics = {
@@ -442,7 +411,7 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
             return TensorDict(values, values["loss_qvalue"].shape)
         values.update({key: value.mean() for key, value in per_slot.items()})
         q_target = diagnostics["q_target"]
-        values["q_target_std"] = (q_target if trained is None else q_target[trained]).std()
+        values["q_target_std"] = q_target.std() if trained is None else _masked_std(q_target, trained)
         return TensorDict(values, [])
 
     def _layout_error(self, batch_size: torch.Size) -> str:
@@ -459,202 +428,10 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
             f"history_length + trained_positions - 1 = {self.slice_length} steps."
         )
 
-    def _autocast(self) -> AbstractContextManager:
-        """The context of every network forward: bfloat16 autocast with ``precision="bf16"``."""
-        if self.precision == "fp32":
-            return contextlib.nullcontext()
-        return torch.autocast(self.log_beta.device.type, dtype=torch.bfloat16)
-
     def _not_terminated(self, transition: TensorDictBase) -> Tensor:
         """:math:`1 - d_t` as a float ``[B, K]``: bootstrapping stops on termination only."""
         terminated = transition.get(next_key(self.tensor_keys.terminated))
         return 1.0 - terminated.reshape(transition.batch_size).float()
-
-    def _encode(
-        self, tensordict: TensorDictBase, transition: TensorDictBase, steps: Tensor
-    ) -> _Samples:
-        r"""One encoder call on :math:`s_{1:T}` and the K :math:`s_{t+1}`, one policy call.
-
-        :math:`z = \mu_\theta(s) + \sigma_\theta(s)\,\epsilon`, :math:`\epsilon \sim
-        \mathcal N(0, I)`, for the T observations of each slice and the next observation
-        :math:`s_{t+1}` of each trained step t (``("next", obs)`` at t: no assumption that it
-        is the slice's :math:`s_{t+1}`); then :math:`\tilde a_t \sim \pi(\cdot \mid z_t)` and
-        :math:`a' \sim \pi(\cdot \mid z_{t+1})` (on the windows of :meth:`_policy_latents`
-        for a history policy), all reparameterised and drawn in full precision from the
-        networks' (possibly bfloat16) outputs.
-        """
-        length = tensordict.batch_size[1]
-        observation_key = self.encoder.in_keys[0]
-        observations = torch.cat(
-            [tensordict.get(observation_key), transition.get(next_key(observation_key))], dim=1
-        )
-        with self._autocast():
-            z_loc, z_scale = self.encoder.distribution_params(observations)
-        z_loc, z_scale = _float32(z_loc), _float32(z_scale)
-        z = z_loc + z_scale * torch.randn_like(z_loc)
-        z_history, z_next = z[:, :length], z[:, length:]
-        latents = TensorDict(
-            {self.policy.in_keys[0]: self._policy_latents(z_history, z_next, steps, observations)},
-            [2, *steps.shape],
-        )
-        with set_exploration_type(ExplorationType.RANDOM):
-            with self._autocast():
-                parameters = self.policy.get_dist_params(latents)
-            distribution = self.policy.build_dist_from_params(parameters.apply(_float32))
-            actions, log_probs = compute_rsample_log_prob(distribution)
-        fresh_action, next_action = actions.unbind(0)
-        fresh_log_prob, next_log_prob = log_probs.unbind(0)
-        return _Samples(
-            z_history=z_history,
-            z_next=z_next,
-            log_f_next=gaussian_log_prob(z_next, z_loc[:, length:], z_scale[:, length:]),
-            fresh_action=fresh_action,
-            fresh_log_prob=fresh_log_prob,
-            next_action=next_action,
-            next_log_prob=next_log_prob,
-            distribution=distribution,
-        )
-
-    def _policy_latents(
-        self, z_history: Tensor, z_next: Tensor, steps: Tensor, observations: Tensor
-    ) -> Tensor:
-        r"""The policy's input at :math:`s_t` and at :math:`s_{t+1}`, ``[2, B, K, H_\pi dz]``.
-
-        :math:`z_t` and :math:`z_{t+1}` for ``policy_history=1``; else the windows
-        :math:`[z_{t-H_\pi+1}, \dots, z_t]` and :math:`[z_{t-H_\pi+2}, \dots, z_{t+1}]` of the
-        slice's latents, a step before the slice's first standing in with a fresh sample
-        :math:`\mu_\theta(0) + \sigma_\theta(0)\,\epsilon` of the encoder at the zero
-        observation (the actor's zero padding; one encoder call on one zero observation).
-        """
-        batch = z_history.shape[0]
-        if self.policy_history == 1:
-            z_now = z_history[torch.arange(batch, device=steps.device).unsqueeze(-1), steps]
-            return torch.stack([z_now, z_next])
-        with self._autocast():
-            pad_loc, pad_scale = self.encoder.distribution_params(
-                observations.new_zeros(observations.shape[2:])
-            )
-        pad_loc, pad_scale = _float32(pad_loc), _float32(pad_scale)
-        noise = torch.randn(
-            batch, self.policy_history - 1, pad_loc.shape[-1], device=pad_loc.device
-        )
-        now = window_latents(z_history, pad_loc + pad_scale * noise, steps, self.policy_history)
-        latent_dim = z_next.shape[-1]
-        return torch.stack([now, torch.cat([now[..., latent_dim:], z_next], dim=-1)])
-
-    def _bound(
-        self,
-        tensordict: TensorDictBase,
-        transition: TensorDictBase,
-        samples: _Samples,
-        steps: Tensor,
-        alpha: Tensor,
-    ) -> _Bound:
-        r"""The bound :math:`C = (1 - m)\, C_z + m\, C_a` of each trained transition.
-
-        :math:`C_z = \log q_\eta(z_{t+1} \mid z_{1:t}, a_{1:t}) - \log f_\theta(z_{t+1} \mid
-        s_{t+1})` and :math:`C_a = \log q_\chi(a \mid z_{1:t}, a_{1:t-1}) - \log\pi(a \mid s_t)`
-        at :math:`a = \tilde a_t`, or the stored :math:`a_t` with ``stored_action_bound``.
-        """
-        m = self.bound_weight
-        if self.stored_action_bound:
-            action = transition.get(self.tensor_keys.action)
-            action_log_prob = _stored_action_log_prob(
-                samples.distribution, action, transition.batch_size
-            )
-        else:
-            action, action_log_prob = samples.fresh_action, samples.fresh_log_prob
-        log_q_eta, log_q_chi, actor_q_eta, actor_q_chi = self._predictor_terms(
-            samples.z_history,
-            samples.z_next,
-            tensordict.get(self.tensor_keys.action),
-            action,
-            steps,
-            alpha,
-        )
-        state = log_q_eta.detach() - samples.log_f_next.detach()
-        action_term = log_q_chi.detach() - action_log_prob.detach()
-        return _Bound(
-            value=(1 - m) * state + m * action_term,
-            state=state,
-            action=action_term,
-            for_actor=(1 - m) * (actor_q_eta - samples.log_f_next)
-            + m * (actor_q_chi - action_log_prob),
-            action_log_prob=action_log_prob,
-            log_q_eta=log_q_eta,
-            log_q_chi=log_q_chi,
-        )
-
-    def _predictor_terms(
-        self,
-        z_history: Tensor,
-        z_next: Tensor,
-        actions: Tensor,
-        bound_action: Tensor,
-        steps: Tensor,
-        alpha: Tensor,
-    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """``(log q_eta, log q_chi)`` for ``loss_predictor``, then for the bound in ``loss_actor``.
-
-        Fused: one pass per predictor on inputs whose gradient is scaled by ``alpha (1 - m)``
-        (resp. ``alpha m``); the actor's copies are the same values, detached. Unfused: a pass on
-        detached inputs for the predictors, a second one with frozen predictors for the actor.
-        """
-        m = self.bound_weight
-        if self.fused_predictor_pass:
-            state_gate, action_gate = alpha * (1 - m), alpha * m
-            log_q_eta = self._dynamics_log_prob(
-                scale_gradient(z_history, state_gate),
-                scale_gradient(z_next, state_gate),
-                actions,
-                steps,
-            )
-            log_q_chi = self._action_log_prob(
-                scale_gradient(z_history, action_gate),
-                scale_gradient(bound_action, action_gate),
-                actions,
-                steps,
-            )
-            return log_q_eta, log_q_chi, log_q_eta.detach(), log_q_chi.detach()
-        log_q_eta = self._dynamics_log_prob(z_history.detach(), z_next.detach(), actions, steps)
-        log_q_chi = self._action_log_prob(z_history.detach(), bound_action.detach(), actions, steps)
-        with hold_out_net(self.dynamics_predictor):
-            actor_q_eta = self._dynamics_log_prob(z_history, z_next, actions, steps)
-        if self.action_predictor is None:
-            return log_q_eta, log_q_chi, actor_q_eta, log_q_chi
-        with hold_out_net(self.action_predictor):
-            actor_q_chi = self._action_log_prob(z_history, bound_action, actions, steps)
-        return log_q_eta, log_q_chi, actor_q_eta, actor_q_chi
-
-    def _dynamics_log_prob(
-        self, z_history: Tensor, z_next: Tensor, actions: Tensor, steps: Tensor
-    ) -> Tensor:
-        loc, scale = self._predict(self.dynamics_predictor, z_history, actions, steps)
-        return gaussian_log_prob(z_next, loc, scale)
-
-    def _action_log_prob(
-        self, z_history: Tensor, action: Tensor, actions: Tensor, steps: Tensor
-    ) -> Tensor:
-        if self.action_predictor is None:
-            return torch.zeros_like(action[..., 0])
-        loc, scale = self._predict(self.action_predictor, z_history, actions, steps)
-        return gaussian_log_prob(action, loc, scale)
-
-    def _predict(
-        self,
-        predictor: LatentDynamicsPredictor | ActionPredictor,
-        z_history: Tensor,
-        actions: Tensor,
-        steps: Tensor,
-    ) -> tuple[Tensor, Tensor]:
-        """The predictor's ``(loc, scale)`` after each trained step, ``[B, K, d]`` in float32.
-
-        One LSTM pass over the ``[B, T]`` slice: the output after step t has read steps 1..t
-        and nothing after. The head runs on the K trained steps' outputs only.
-        """
-        with self._autocast():
-            loc, scale = predictor.predict(z_history, actions, steps)
-        return _float32(loc), _float32(scale)
 
     def _critic_params(self, params: TensorDictBase) -> TensorDictBase:
         """The stacked critic parameters in the precision of the critic's forward.
@@ -663,7 +440,7 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
         critic (its critic and actor terms share the cast): under ``vmap`` autocast would cast
         them again at every operation of the batching rules, in the forward and in the backward.
         """
-        if self.precision == "bf16":
+        if self.total_correlation.precision == "bf16":
             return params.apply(lambda param: param.to(torch.bfloat16))
         return params
 
@@ -674,15 +451,15 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
         (from :meth:`_critic_params`), in float32."""
         inputs = observations.clone(False)
         inputs.set(self.tensor_keys.action, action)
-        with self._autocast():
+        with self.total_correlation.autocast():
             values = self._vmap_qvalue(inputs, params).get(self.tensor_keys.state_action_value)
-        return _float32(values).squeeze(-1)
+        return float32(values).squeeze(-1)
 
     def _critic_loss(
         self,
         transition: TensorDictBase,
-        samples: _Samples,
-        bound: _Bound,
+        samples: PolicySamples,
+        bound: TotalCorrelation,
         alpha: Tensor,
         beta: Tensor,
         critic_params: TensorDictBase,
@@ -718,8 +495,8 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
     def _actor_loss(
         self,
         transition: TensorDictBase,
-        samples: _Samples,
-        bound: _Bound,
+        samples: PolicySamples,
+        bound: TotalCorrelation,
         not_terminated: Tensor,
         alpha: Tensor,
         beta: Tensor,
@@ -743,16 +520,7 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
         )
         return -objective
 
-    def _tc_alpha_loss(self, bound: _Bound) -> Tensor:
-        r"""The dual ``eq:dual obj 1``, :math:`\alpha\,(\mathrm{sg}(C) - I_p)`, ``[B, K]``.
-
-        Its gradient in :math:`\alpha` is :math:`C - I_p`; zero with ``fixed_alpha``.
-        """
-        if self.fixed_alpha:
-            return torch.zeros_like(bound.value)
-        return self.log_tc_alpha.exp() * (bound.value - self.target_bound)
-
-    def _entropy_loss(self, samples: _Samples) -> Tensor:
+    def _entropy_loss(self, samples: PolicySamples) -> Tensor:
         r"""SAC's temperature loss, ``[B, K]``.
 
         :math:`-\log\beta\,(\mathrm{sg}(\log\pi(\tilde a_t \mid s_t)) + \bar{\mathcal H})`
@@ -761,23 +529,13 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
         return -self.log_beta * (samples.fresh_log_prob.detach() + self.target_entropy)
 
 
-def _stored_action_log_prob(
-    distribution: Distribution, stored_action: Tensor, shape: torch.Size
-) -> Tensor:
-    """log pi(a_t | s_t) of the stored action under the first half of a [2, *shape] policy.
-
-    The action is moved inside the open interval (low, high) by 1e-6 of its width: a tanh
-    policy gives actions on the bounds (uniform random ones may be there) no finite density.
-    """
-    low, high = distribution.low, distribution.high
-    margin = 1e-6 * (high - low)
-    action = torch.maximum(torch.minimum(stored_action, high - margin), low + margin)
-    return distribution.log_prob(torch.stack([action, action]))[0].reshape(shape)
-
-
-def _float32(value: Tensor) -> Tensor:
-    """``value`` in float32 if autocast computed it in bfloat16, else unchanged."""
-    return value.float() if value.dtype == torch.bfloat16 else value
+def _masked_std(values: Tensor, mask: Tensor) -> Tensor:
+    """The standard deviation (Bessel-corrected) of ``values`` where ``mask``, without the host
+    sync of ``values[mask]``; in float64 like ``Tensor.std`` on a CPU, so of the same float32 value."""
+    weights = mask.double()
+    count = weights.sum()
+    mean = (values.double() * weights).sum() / count
+    return ((((values.double() - mean) * weights) ** 2).sum() / (count - 1)).sqrt().to(values.dtype)
 
 
 def _check_arguments(
@@ -785,25 +543,15 @@ def _check_arguments(
     history_length: int,
     trained_positions: int,
     policy_history: int,
-    bound_weight: float,
-    alpha_init: float,
-    fixed_alpha: bool,
     entropy_init: float,
     loss_function: str,
     num_qvalue_nets: int,
-    precision: str,
     dynamics_predictor: LatentDynamicsPredictor | None,
-    action_predictor: ActionPredictor | None,
 ) -> None:
     if dynamics_predictor is None:
         raise ValueError(
             "MTCLoss needs a dynamics_predictor; for SAC without the regulariser use "
             "torchrl.objectives.SACLoss (or make_loss('sac', ...))."
-        )
-    if bound_weight > 0 and action_predictor is None:
-        raise ValueError(
-            f"bound_weight={bound_weight} > 0 weights the action bound, which needs an "
-            "action_predictor; pass one or set bound_weight=0."
         )
     for name, value in (
         ("history_length", history_length),
@@ -819,14 +567,6 @@ def _check_arguments(
             f"which holds history_length steps up to a trained step. Use policy_history <= "
             f"{history_length}."
         )
-    if not 0.0 <= bound_weight <= 1.0:
-        raise ValueError(f"bound_weight (m) must lie in [0, 1], got {bound_weight!r}.")
-    if fixed_alpha and alpha_init < 0:
-        raise ValueError(f"alpha_init must be >= 0 with fixed_alpha=True, got {alpha_init!r}.")
-    if not fixed_alpha and alpha_init <= 0:
-        raise ValueError(
-            f"alpha_init must be > 0 (alpha is learned as log alpha), got {alpha_init!r}."
-        )
     if entropy_init <= 0:
         raise ValueError(
             f"entropy_init must be > 0 (beta is learned as log beta), got {entropy_init!r}."
@@ -835,5 +575,4 @@ def _check_arguments(
         raise ValueError(f"loss_function must be one of {_LOSS_FUNCTIONS}, got {loss_function!r}.")
     if num_qvalue_nets < 1:
         raise ValueError(f"num_qvalue_nets must be >= 1, got {num_qvalue_nets!r}.")
-    if precision not in _PRECISIONS:
-        raise ValueError(f"precision must be one of {_PRECISIONS}, got {precision!r}.")
+
