@@ -82,22 +82,45 @@ def latent_policy(
     return make_policy(history * latent_dim, action_spec, hidden, z_key=LATENT_HISTORY_KEY)
 
 
+class DistributionBounds(nn.Module):
+    """Moves the ``low`` and ``high`` of a ``TanhNormal`` actor with the actor.
+
+    The actor reads them from ``distribution_kwargs``, a plain dict that ``.to()`` does not
+    reach; this module, a child of the actor, applies each move to them. They are neither
+    parameters nor buffers: the actor's state dict, and that of a TorchRL loss holding the
+    actor, are unchanged (the action spec gives the bounds).
+    """
+
+    def __init__(self, distribution_kwargs: dict, low: torch.Tensor, high: torch.Tensor) -> None:
+        super().__init__()
+        self.distribution_kwargs = distribution_kwargs
+        distribution_kwargs.update(low=low.clone(), high=high.clone())
+
+    def _apply(self, fn, recurse: bool = True) -> DistributionBounds:
+        for key in ("low", "high"):
+            self.distribution_kwargs[key] = fn(self.distribution_kwargs[key])
+        return super()._apply(fn, recurse)
+
+
 def tanh_gaussian_actor(
     params_module: TensorDictModuleBase, action_spec: TensorSpec, action_key: NestedKey
 ) -> ProbabilisticActor:
     """A tanh-squashed Gaussian on ``params_module``'s ``loc`` and ``scale``, within the spec's
-    bounds, writing ``action_key`` and ``action_log_prob``."""
+    bounds (kept by a :class:`DistributionBounds`), writing ``action_key`` and ``action_log_prob``."""
     low, high = action_bounds(action_spec)
-    return ProbabilisticActor(
+    distribution_kwargs = {}
+    actor = ProbabilisticActor(
         params_module,
         in_keys=["loc", "scale"],
         out_keys=[action_key],
         spec=action_spec,
         distribution_class=TanhNormal,
-        distribution_kwargs={"low": low, "high": high},
+        distribution_kwargs=distribution_kwargs,
         return_log_prob=True,
         log_prob_key="action_log_prob",
     )
+    actor.distribution_bounds = DistributionBounds(distribution_kwargs, low, high)
+    return actor
 
 
 def make_actor(
