@@ -35,6 +35,7 @@ from torchrl_mtc.objectives.total_correlation import (
     TotalCorrelationBound,
     TotalCorrelationDual,
     gaussian_log_prob,
+    regularized_loss,
     scale_gradient,
 )
 
@@ -64,5 +65,6 @@ __all__ = [
     "preset_networks",
     "preprocess_pixels",
     "preset_value",
+    "regularized_loss",
     "scale_gradient",
 ]

@@ -110,6 +110,31 @@ class PolicySamples:
     distribution: Distribution
 
 
+def trained_steps(
+    slices: TensorDictBase, trained_positions: int = 1, mask_key: NestedKey = ("collector", "mask")
+) -> tuple[Tensor, Tensor | None]:
+    """The steps t each ``[B, T]`` slice trains, ``[B, K]``, and which of them are real.
+
+    Slot k of a row is step ``L - K + k``, L the row's number of real steps (the ``True``
+    entries of its ``mask_key``, which pads on the right; T without a mask); slots below step
+    0 are not trained and read step 0. The second output is ``None`` when every slot is
+    trained (no mask).
+    """
+    mask = slices.get(mask_key, None)
+    batch, steps = slices.batch_size
+    if mask is None:
+        device = slices.device or next(iter(slices.values(True, True))).device
+        length = torch.full((batch, 1), steps, dtype=torch.long, device=device)
+    else:
+        if mask.shape != (batch, steps):
+            mask = mask.reshape(batch, steps, -1).all(-1)
+        length = mask.long().sum(-1, keepdim=True)
+    offsets = torch.arange(trained_positions, device=length.device)
+    steps_trained = length - trained_positions + offsets
+    trained = None if mask is None else steps_trained >= 0
+    return steps_trained.clamp_min(0), trained
+
+
 class SliceBatchMixin:
     """The ``[B, T]`` batches of the slice losses: each row a slice of one trajectory whose last
     real steps are the ``trained_positions`` (K) transitions it trains.
@@ -142,25 +167,8 @@ class SliceBatchMixin:
         return tensordict
 
     def _trained_steps(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor | None]:
-        """The steps t each slice trains, ``[B, K]``, and which of them are real.
-
-        Slot k of a row is step ``L - K + k``, L the row's number of real (unmasked) steps, or
-        T without a mask; slots below step 0 are not trained and read step 0. The second
-        output is ``None`` when every slot is trained (no mask).
-        """
-        mask = tensordict.get(self.tensor_keys.mask, None)
-        batch, steps = tensordict.batch_size
-        device = tensordict.get(self.tensor_keys.action).device
-        if mask is None:
-            length = torch.full((batch, 1), steps, dtype=torch.long, device=device)
-        else:
-            if mask.shape != (batch, steps):
-                mask = mask.reshape(batch, steps, -1).all(-1)
-            length = mask.long().sum(-1, keepdim=True)
-        offsets = torch.arange(self.trained_positions, device=device)
-        trained_steps = length - self.trained_positions + offsets
-        trained = None if mask is None else trained_steps >= 0
-        return trained_steps.clamp_min(0), trained
+        """:func:`trained_steps` of the batch."""
+        return trained_steps(tensordict, self.trained_positions, self.tensor_keys.mask)
 
     def trained_mask(self, tensordict: TensorDictBase) -> Tensor:
         """Which entries of the ``reduction="none"`` output are trained transitions.

@@ -17,13 +17,14 @@ from torch import Tensor, nn
 from torch.distributions import Distribution
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
+from torchrl.objectives import LossModule
 from torchrl.objectives.sac import compute_rsample_log_prob
-from torchrl.objectives.utils import hold_out_net
+from torchrl.objectives.utils import _reduce, hold_out_net
 
 from torchrl_mtc.modules.encoder import GaussianEncoder
 from torchrl_mtc.modules.history import window_latents
 from torchrl_mtc.modules.predictors import ActionPredictor, LatentDynamicsPredictor
-from torchrl_mtc.objectives._common import PolicySamples, next_key
+from torchrl_mtc.objectives._common import PolicySamples, next_key, trained_steps
 
 _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 PRECISIONS = ("fp32", "bf16")
@@ -414,3 +415,41 @@ def _stored_action_log_prob(distribution: Distribution, stored_action: Tensor, s
     margin = 1e-6 * (high - low)
     action = torch.maximum(torch.minimum(stored_action, high - margin), low + margin)
     return distribution.log_prob(torch.stack([action, action]))[0].reshape(shape)
+
+
+def regularized_loss(
+    loss: LossModule,
+    bound: TotalCorrelationBound,
+    dual: TotalCorrelationDual,
+    slices: TensorDictBase,
+    *,
+    mask_key: NestedKey = ("collector", "mask"),
+) -> TensorDictBase:
+    r"""A TorchRL actor-critic ``loss`` (``SACLoss``, ``TD3Loss``, ``CrossQLoss``) with MTC's
+    regulariser, on the last real step of each ``[B, T]`` history slice.
+
+    ``loss`` runs on those transitions with the reward :math:`r + \alpha\,\mathrm{sg}(C)`
+    (``eq:information-regularized reward``); its ``loss_actor`` gains :math:`-\alpha C`, the
+    bound's gradient into the encoder and policy the actor shares with ``bound``. The output
+    adds ``loss_predictor`` and ``loss_tc_alpha`` (``dual``'s), reduced as ``loss.reduction``,
+    and the mean ``bound`` and ``tc_alpha``. With alpha fixed at 0 the outputs of ``loss`` are
+    those it gives on the transitions alone.
+    """
+    steps, _ = trained_steps(slices, 1, mask_key)
+    transition = slices[torch.arange(steps.shape[0], device=steps.device).unsqueeze(-1), steps].squeeze(1)
+    alpha = dual.alpha
+    tc = bound(slices, steps, alpha)
+    reward_key = next_key(loss.tensor_keys.reward)
+    reward = transition.get(reward_key)
+    transition.set(reward_key, reward + alpha * tc.value.reshape(reward.shape))
+    out = loss(transition)
+
+    def reduce(value: Tensor) -> Tensor:
+        return _reduce(value.squeeze(-1), loss.reduction)
+
+    out.set("loss_actor", out.get("loss_actor") + reduce(-alpha * tc.for_actor))
+    out.set("loss_predictor", reduce(tc.predictor_loss))
+    out.set("loss_tc_alpha", reduce(dual(tc.value)))
+    out.set("bound", tc.value.mean())
+    out.set("tc_alpha", alpha.detach().clone())
+    return out
