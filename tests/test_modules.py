@@ -48,7 +48,7 @@ def test_encoder_log_std_floor_holds_for_extreme_outputs():
 
 
 def test_encoder_custom_keys():
-    encoder = GaussianEncoder(OBS_DIM, 4, (8,), in_key="obs", out_keys=("m", "s", "latent"))
+    encoder = GaussianEncoder(OBS_DIM, 4, (8,), in_keys=["obs"], out_keys=("m", "s", "latent"))
     td = encoder(TensorDict({"obs": torch.randn(2, OBS_DIM)}, [2]))
     assert set(td.keys()) == {"obs", "m", "s", "latent"}
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 
 import torch
@@ -64,7 +65,8 @@ class GaussianEncoder(TensorDictModuleBase):
         in_features: size of the (flat) observation, or of the trunk's output.
         latent_dim: dz.
         hidden: hidden layer sizes of the MLP.
-        in_key: observation key. out_keys: keys for (loc, scale, sample).
+        in_keys: the observation key, as a one-element list (as the predictors take theirs).
+            ``in_key=key`` is its deprecated spelling. out_keys: keys for (loc, scale, sample).
         trunk: optional module applied to the observation before the MLP.
 
     Examples:
@@ -84,7 +86,8 @@ class GaussianEncoder(TensorDictModuleBase):
         latent_dim: int = 30,
         hidden: Sequence[int] = (256, 256),
         *,
-        in_key: NestedKey = "observation",
+        in_keys: Sequence[NestedKey] = ("observation",),
+        in_key: NestedKey | None = None,
         out_keys: Sequence[NestedKey] = ("z_loc", "z_scale", "z"),
         trunk: nn.Module | None = None,
         log_std_min: float = LOG_STD_MIN,
@@ -95,9 +98,15 @@ class GaussianEncoder(TensorDictModuleBase):
         check_positive_int("in_features", in_features)
         check_positive_int("latent_dim", latent_dim)
         check_log_std_bounds(log_std_min, log_std_max)
+        if in_key is not None:
+            message = "GaussianEncoder(in_key=...) is deprecated: pass in_keys=[key], the predictors' spelling."
+            warnings.warn(message, DeprecationWarning, stacklevel=2)
+            in_keys = [in_key]
+        if len(in_keys) != 1:
+            raise ValueError(f"in_keys must name the one observation the encoder reads, got {list(in_keys)}.")
         if len(out_keys) != 3:
             raise ValueError(f"out_keys must name (loc, scale, sample), got {list(out_keys)}.")
-        self.in_keys = [in_key]
+        self.in_keys = list(in_keys)
         self.out_keys = list(out_keys)
         self.latent_dim = latent_dim
         self.log_std_min = log_std_min

@@ -178,7 +178,7 @@ class RPCEncoder(GaussianEncoder):
             in_features,
             latent_dim,
             hidden,
-            in_key=in_key,
+            in_keys=[in_key],
             out_keys=out_keys,
             log_std_min=math.log(min_scale),
             log_std_max=math.log(max_scale),

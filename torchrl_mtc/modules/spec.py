@@ -240,7 +240,7 @@ class NetworkSpec:
     ) -> tuple[GaussianEncoder, ProbabilisticActor, ProbabilisticActor]:
         """MTC's encoder, the policy on its latent, and the actor of both."""
         encoder = GaussianEncoder(
-            features, self.latent_dim, self.encoder_hidden, in_key=self.observation_key, trunk=trunk
+            features, self.latent_dim, self.encoder_hidden, in_keys=[self.observation_key], trunk=trunk
         )
         policy = latent_policy(self.latent_dim, action_spec, self.actor_hidden, self.policy_history)
         return encoder, policy, make_actor(encoder, policy, history=self.policy_history)
