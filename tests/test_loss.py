@@ -547,7 +547,7 @@ def test_bad_batches_are_named():
     loss = small_loss(history_length=4)
     with pytest.raises(ValueError, match=r"without a time dimension"):
         loss(slice_batch()[:, -1])
-    with pytest.raises(ValueError, match=r"time dimension is 3 but history_length=4"):
+    with pytest.raises(ValueError, match=r"T = history_length \+ trained_positions - 1 = 4; got batch_size=\[16, 3\], whose time dimension is 3"):
         loss(slice_batch(steps=3))
     batch = slice_batch()
     del batch["next", "reward"]

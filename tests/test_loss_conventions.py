@@ -35,7 +35,7 @@ def test_the_target_is_the_value_estimators(name):
     loss, batch = _loss_and_batch(name)
     gamma = float(loss.value_estimator.gamma)
     reference = _critic_loss(loss, batch)
-    loss.value_estimator = TD0Estimator(gamma=0.5, value_network=None)
+    loss.make_value_estimator(TD0Estimator(gamma=0.5, value_network=None))
     assert not torch.equal(_critic_loss(loss, batch), reference)
     loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
     assert torch.equal(_critic_loss(loss, batch), reference)

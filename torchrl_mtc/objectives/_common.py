@@ -50,46 +50,6 @@ def resolve_target_entropy(
     return -float(spec.shape[-1])
 
 
-class TwinCriticMixin:
-    """The vmapped twin critic of the library's losses built on ``convert_to_functional``."""
-
-    @property
-    def _critic_observation_keys(self) -> list[NestedKey]:
-        """The critic's inputs other than the action."""
-        return [key for key in self.qvalue_network.in_keys if key != self.tensor_keys.action]
-
-    def _set_twin_critic(self, qvalue_network: TensorDictModule, num_qvalue_nets: int) -> None:
-        """Holds ``num_qvalue_nets`` independent copies of the critic's parameters and their
-        targets, evaluated together through one vmapped critic."""
-        self.num_qvalue_nets = num_qvalue_nets
-        self.convert_to_functional(qvalue_network, "qvalue_network", num_qvalue_nets, create_target_params=True)
-        self._make_vmap()
-        self._adopt_critic_output_key()
-
-    def _make_vmap(self) -> None:
-        """Builds the critic vmapped over its twin parameters (again on ``set_vmap_randomness``)."""
-        self._vmap_qvalue = _vmap_func(
-            self.qvalue_network, (None, 0), randomness=self.vmap_randomness
-        )
-
-    def _adopt_critic_output_key(self) -> None:
-        """Reads the Q-value from the critic's own output key when it has one other than
-        ``state_action_value``.
-
-        Raises:
-            ValueError: when the critic writes several keys, none of them the accepted one.
-        """
-        critic_keys = list(self.qvalue_network.out_keys)
-        if self.tensor_keys.state_action_value not in critic_keys:
-            if len(critic_keys) != 1:
-                raise ValueError(
-                    f"the critic writes {critic_keys}, none of them "
-                    f"{self.tensor_keys.state_action_value!r}: give it one output key, or name "
-                    "its Q-value output 'state_action_value'."
-                )
-            self.set_keys(state_action_value=critic_keys[0])
-
-
 @dataclass
 class PolicySamples:
     r"""The policy's reparameterised samples at :math:`s_t` and :math:`s_{t+1}` of each trained
@@ -133,54 +93,6 @@ def trained_steps(
     steps_trained = length - trained_positions + offsets
     trained = None if mask is None else steps_trained >= 0
     return steps_trained.clamp_min(0), trained
-
-
-class SliceBatchMixin:
-    """The ``[B, T]`` batches of the slice losses: each row a slice of one trajectory whose last
-    real steps are the ``trained_positions`` (K) transitions it trains.
-
-    A loss defines ``slice_length`` (T), ``trained_positions`` and :meth:`_layout_error`.
-    """
-
-    trained_positions: int = 1
-
-    @abc.abstractmethod
-    def _layout_error(self, batch_size: torch.Size) -> str:
-        """The error for a batch of ``batch_size`` that is not ``[B, slice_length]``."""
-
-    def _check_batch(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """The batch as ``[B, T]`` rows of one trajectory each, with every key the loss reads."""
-        if tensordict.batch_dims < 2 or tensordict.batch_size[-1] != self.slice_length:
-            raise ValueError(self._layout_error(tensordict.batch_size))
-        if self.tensor_keys.state_action_value not in self.qvalue_network.out_keys:
-            raise ValueError(
-                f"state_action_value={self.tensor_keys.state_action_value!r} is not written by "
-                f"the critic, whose out_keys are {list(self.qvalue_network.out_keys)}."
-            )
-        present = set(tensordict.keys(True, True))
-        missing = [key for key in self.in_keys if key not in present]
-        if missing:
-            raise ValueError(f"{type(self).__name__} input is missing the keys {missing} (it needs {self.in_keys}).")
-        if tensordict.batch_dims > 2:
-            tensordict = tensordict.reshape(-1, self.slice_length)
-        check_slice_rows(tensordict, traj_key=self.tensor_keys.traj_ids, mask_key=self.tensor_keys.mask)
-        return tensordict
-
-    def _trained_steps(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor | None]:
-        """:func:`trained_steps` of the batch."""
-        return trained_steps(tensordict, self.trained_positions, self.tensor_keys.mask)
-
-    def trained_mask(self, tensordict: TensorDictBase) -> Tensor:
-        """Which entries of the ``reduction="none"`` output are trained transitions.
-
-        ``[B, K]`` (``[B]`` with K = 1) booleans: slot k of row b is step ``L - K + k`` of the
-        row, with L its number of real steps; it is trained when that step is >= 0. Entries
-        that are not trained are zero in every output key.
-        """
-        steps, trained = self._trained_steps(self._check_batch(tensordict))
-        if trained is None:
-            trained = torch.ones_like(steps, dtype=torch.bool)
-        return trained.squeeze(-1) if self.trained_positions == 1 else trained
 
 
 REDUCTIONS = ("mean", "sum", "none")
@@ -234,36 +146,33 @@ def check_discount(gamma: float) -> float:
     return gamma
 
 
-class OneStepTargetMixin:
-    r"""The keys and the one-step soft Bellman target of ``MTCLoss``, ``RPCLoss`` and the
-    sequence-prior losses, whose value estimator computes the target.
+class SliceLoss(LossModule):
+    r"""The base of ``MTCLoss``, ``RPCLoss`` and the sequence-prior losses: SAC-family losses
+    with a twin critic whose target bootstraps one step, on ``[B, T]`` batches of history slices
+    (``RPCLoss``: ``[B]`` transitions).
 
     Each regularises a single transition (its reward or its next value), so each bootstraps one
     step: :math:`y = r + \gamma (1 - d)\, V'`, with the loss's own :math:`r` and :math:`V'`, by
     TorchRL's :class:`~torchrl.objectives.value.TD0Estimator` without value network (the loss
-    passes :math:`V'`, as ``SACLoss`` does). :meth:`make_value_estimator` takes it as
-    ``ValueEstimators.TD0``, the class or an instance, and refuses any other estimator;
-    ``loss.value_estimator = estimator`` does the same (``nn.Module`` would otherwise register
-    the estimator as a submodule that the property hides). :attr:`gamma` is the estimator's
-    discount, which ``state_dict`` carries.
-
-    The rest of what a TorchRL user composes: :attr:`out_keys` lists what ``forward`` writes
-    and takes a subset (``loss.select_out_keys(...)``); ``reduction=None`` reads as ``"mean"``;
+    passes :math:`V'`, as ``SACLoss`` does), which :meth:`make_value_estimator` sets and the
+    state dict carries. :attr:`out_keys` lists what ``forward`` writes and takes a subset
+    (``loss.select_out_keys(...)``); ``reduction=None`` reads as ``"mean"``;
     :meth:`reset_parameters_recursive` resets every network of the loss.
 
-    A class using it names its observation inputs in ``_observation_keys``, whether its target
-    reads the done flag (``_reads_done``) and the entries of its output (``_output_keys``).
+    A subclass names its observation inputs (``_observation_keys``, at ``t`` and under
+    ``"next"``), every entry its ``forward`` writes (``_output_keys``), whether its target reads
+    the done flag (``_reads_done``) and, for slices, ``slice_length`` T, the K
+    ``trained_positions`` each slice trains and how T follows from its arguments
+    (``slice_length_formula``).
     """
 
     default_value_estimator = ValueEstimators.TD0
+    trained_positions: int = 1
+    slice_length_formula = "slice_length"
     _reads_done = True
     _in_keys: list[NestedKey] | None = None
 
-    @property
-    @abc.abstractmethod
-    def _observation_keys(self) -> list[NestedKey]:
-        """The observation entries the loss reads, at ``t`` and under ``"next"``."""
-
+    # ------------------------------------------------------------------ keys
     @property
     def in_keys(self) -> list[NestedKey]:
         if self._in_keys is None:
@@ -283,11 +192,6 @@ class OneStepTargetMixin:
         self._in_keys = values
 
     @property
-    @abc.abstractmethod
-    def _output_keys(self) -> list[str]:
-        """Every entry ``forward`` writes."""
-
-    @property
     def out_keys(self) -> list[str]:
         """The entries of the output: every one ``forward`` writes, or those selected."""
         selected = self.__dict__.get("_selected_out_keys")
@@ -297,117 +201,132 @@ class OneStepTargetMixin:
     def out_keys(self, values: list[str]) -> None:
         unknown = [key for key in values if key not in self._output_keys]
         if unknown:
-            raise ValueError(
-                f"{type(self).__name__} writes {self._output_keys}; it cannot write {unknown}."
-            )
+            raise ValueError(f"{type(self).__name__} writes {self._output_keys}; it cannot write {unknown}.")
         self._selected_out_keys = None if list(values) == self._output_keys else list(values)
-
-    @property
-    def reduction(self) -> str:
-        """``"mean"``, ``"sum"`` or ``"none"`` (set ``None`` for ``"mean"``, as in ``SACLoss``)."""
-        return self._reduction
-
-    @reduction.setter
-    def reduction(self, value: str | None) -> None:
-        value = "mean" if value is None else value
-        if value not in REDUCTIONS:
-            raise ValueError(f"reduction must be one of {REDUCTIONS}, got {value!r}.")
-        self._reduction = value
-
-    def _reduce_values(
-        self, losses: dict[str, Tensor], diagnostics: dict[str, Tensor], trained: Tensor | None
-    ) -> dict[str, Tensor]:
-        """Per trained transition, zero where not ``trained`` (``None``: all trained), with
-        ``reduction="none"``; else the losses reduced over the trained transitions and the
-        diagnostics' mean over them."""
-        values = {**losses, **diagnostics}
-        if trained is not None:
-            values = {key: torch.where(trained, value, 0.0) for key, value in values.items()}
-        if self.reduction == "none":
-            return values
-        out = {key: _reduce(values[key], self.reduction, mask=trained) for key in losses}
-        out.update({key: _reduce(values[key], "mean", mask=trained) for key in diagnostics})
-        return out
-
-    def _reduce_outputs(
-        self,
-        losses: dict[str, Tensor],
-        diagnostics: dict[str, Tensor],
-        constants: dict[str, Tensor],
-        trained: Tensor | None = None,
-    ) -> TensorDictBase:
-        """The output: :meth:`_reduce_values`, and the ``constants`` (one value per batch),
-        at every entry with ``reduction="none"``."""
-        values = self._reduce_values(losses, diagnostics, trained)
-        if self.reduction == "none":
-            shape = losses["loss_qvalue"].shape
-            values.update({key: value.expand(shape) for key, value in constants.items()})
-            return TensorDict(values, shape)
-        return TensorDict({**values, **constants}, [])
-
-    def reset_parameters_recursive(self) -> None:
-        """Resets the parameters of every network: the functional critic and its target, as
-        ``LossModule`` does, and the networks held as submodules (encoder, policy, predictors,
-        prior)."""
-        super().reset_parameters_recursive()
-        for network in self.children():
-            if not isinstance(network, (TensorDictParams, ValueEstimatorBase)):
-                for layer in network.modules():
-                    if callable(getattr(layer, "reset_parameters", None)):
-                        layer.reset_parameters()
 
     def _forward_value_estimator_keys(self, **kwargs: Any) -> None:
         if self._value_estimator is not None:
             self._value_estimator.set_keys(
-                reward=self.tensor_keys.reward,
-                done=self.tensor_keys.done,
-                terminated=self.tensor_keys.terminated,
+                reward=self.tensor_keys.reward, done=self.tensor_keys.done, terminated=self.tensor_keys.terminated
             )
         self._in_keys = None
 
+    # ------------------------------------------------------------ the critic
+    def _set_twin_critic(self, qvalue_network: TensorDictModule, num_qvalue_nets: int) -> None:
+        """Holds ``num_qvalue_nets`` independent copies of the critic's parameters and their
+        targets, evaluated together through one vmapped critic, which reads its Q-value from
+        the critic's only output key if that is not ``state_action_value``.
+
+        Raises:
+            ValueError: when the critic writes several keys, none of them the accepted one.
+        """
+        self.num_qvalue_nets = num_qvalue_nets
+        self.convert_to_functional(qvalue_network, "qvalue_network", num_qvalue_nets, create_target_params=True)
+        self._make_vmap()
+        critic_keys = list(self.qvalue_network.out_keys)
+        if self.tensor_keys.state_action_value not in critic_keys:
+            if len(critic_keys) != 1:
+                raise ValueError(
+                    f"the critic writes {critic_keys}, none of them {self.tensor_keys.state_action_value!r}: "
+                    "give it one output key, or name its Q-value output 'state_action_value'."
+                )
+            self.set_keys(state_action_value=critic_keys[0])
+
+    def _make_vmap(self) -> None:
+        """Builds the critic vmapped over its twin parameters (again on ``set_vmap_randomness``)."""
+        self._vmap_qvalue = _vmap_func(self.qvalue_network, (None, 0), randomness=self.vmap_randomness)
+
+    @property
+    def _critic_observation_keys(self) -> list[NestedKey]:
+        """The critic's inputs other than the action."""
+        return [key for key in self.qvalue_network.in_keys if key != self.tensor_keys.action]
+
+    # ------------------------------------------------------------ the batch
+    def _check_batch(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """The batch as ``[B, T]`` rows of one trajectory each, with every key the loss reads."""
+        batch_size = tensordict.batch_size
+        if tensordict.batch_dims < 2 or batch_size[-1] != self.slice_length:
+            got = "without a time dimension" if tensordict.batch_dims < 2 else f"whose time dimension is {batch_size[-1]}"
+            raise ValueError(
+                f"{type(self).__name__} takes a [B, T] batch of history slices with T = "
+                f"{self.slice_length_formula} = {self.slice_length}; got batch_size={list(batch_size)}, {got}. "
+                "Sample with make_slice_replay_buffer(capacity, slice_length=loss.slice_length, num_slices), "
+                "or view a flat batch with as_slices()."
+            )
+        if self.tensor_keys.state_action_value not in self.qvalue_network.out_keys:
+            raise ValueError(
+                f"state_action_value={self.tensor_keys.state_action_value!r} is not written by "
+                f"the critic, whose out_keys are {list(self.qvalue_network.out_keys)}."
+            )
+        self._check_keys(tensordict)
+        if tensordict.batch_dims > 2:
+            tensordict = tensordict.reshape(-1, self.slice_length)
+        check_slice_rows(tensordict, traj_key=self.tensor_keys.traj_ids, mask_key=self.tensor_keys.mask)
+        return tensordict
+
+    def _check_keys(self, tensordict: TensorDictBase) -> None:
+        present = set(tensordict.keys(True, True))
+        missing = [key for key in self.in_keys if key not in present]
+        if missing:
+            raise ValueError(f"{type(self).__name__} input is missing the keys {missing} (it needs {self.in_keys}).")
+
+    def _trained_steps(self, tensordict: TensorDictBase) -> tuple[Tensor, Tensor | None]:
+        """:func:`trained_steps` of the batch."""
+        return trained_steps(tensordict, self.trained_positions, self.tensor_keys.mask)
+
+    def trained_mask(self, tensordict: TensorDictBase) -> Tensor:
+        """Which entries of the ``reduction="none"`` output are trained transitions.
+
+        ``[B, K]`` (``[B]`` with K = 1) booleans: slot k of row b is step ``L - K + k`` of the
+        row, with L its number of real steps; it is trained when that step is >= 0. Entries
+        that are not trained are zero in every output key.
+        """
+        steps, trained = self._trained_steps(self._check_batch(tensordict))
+        if trained is None:
+            trained = torch.ones_like(steps, dtype=torch.bool)
+        return trained.squeeze(-1) if self.trained_positions == 1 else trained
+
+    # ------------------------------------------------------------ the target
     def make_value_estimator(
         self,
         value_type: ValueEstimators | type[ValueEstimatorBase] | ValueEstimatorBase | None = None,
         **hyperparams: Any,
     ):
-        """Sets the TD(0) estimator of the target: ``ValueEstimators.TD0`` (or ``None``), the
-        :class:`~torchrl.objectives.value.TD0Estimator` class or an instance of it.
+        """Sets the estimator of the target; these losses bootstrap one step (TD(0)) only.
+
+        Args:
+            value_type: ``ValueEstimators.TD0`` (or ``None``), the
+                :class:`~torchrl.objectives.value.TD0Estimator` class or an instance of it.
 
         Keyword Args:
             gamma (float): the discount, in [0, 1]. Defaults to the current one (0.99 for a
                 loss without an estimator yet).
             **hyperparams: the other arguments of ``TD0Estimator`` (``device`` defaults to the
-                loss's).
+                loss's, ``value_network`` to ``None``: the loss passes the next value).
 
         Raises:
             ValueError: for another estimator (the target of each transition is regularised on
                 its own: a multi-step return would mix them) or a discount outside [0, 1].
         """
-        estimator = value_type if isinstance(value_type, ValueEstimatorBase) else None
-        if estimator is not None and hyperparams:
-            raise TypeError(f"an estimator instance takes no arguments; got {sorted(hyperparams)}.")
-        if estimator is None:
-            estimator_class = TD0Estimator if value_type in (None, ValueEstimators.TD0) else value_type
-            if isinstance(estimator_class, type) and issubclass(estimator_class, TD0Estimator):
-                hyperparams.setdefault("gamma", self.gamma if self._value_estimator is not None else 0.99)
-                hyperparams.setdefault("device", self._default_device)
-                estimator = estimator_class(value_network=None, **hyperparams)
-        if not isinstance(estimator, TD0Estimator):
+        if value_type in (None, ValueEstimators.TD0):
+            value_type = TD0Estimator
+        if isinstance(value_type, type) and issubclass(value_type, TD0Estimator):
+            hyperparams.setdefault("gamma", self.gamma if self._value_estimator is not None else 0.99)
+            hyperparams.setdefault("device", self._default_device)
+            hyperparams.setdefault("value_network", None)
+            value_type = value_type(**hyperparams)
+        elif not isinstance(value_type, TD0Estimator):
             raise ValueError(
                 f"{type(self).__name__} bootstraps one step: it takes a TD0Estimator "
                 f"(ValueEstimators.TD0, the class or an instance), got {value_type!r}."
             )
-        check_discount(float(estimator.gamma))
-        self._value_estimator = estimator
+        elif hyperparams:
+            raise TypeError(f"an estimator instance takes no arguments; got {sorted(hyperparams)}.")
+        check_discount(float(value_type.gamma))
+        self._value_estimator = value_type
         self.value_type = ValueEstimators.TD0
         self._forward_value_estimator_keys()
         return self
-
-    def __setattr__(self, name: str, value: Any) -> None:
-        if name == "value_estimator" and isinstance(value, ValueEstimatorBase):
-            self.make_value_estimator(value)
-        else:
-            super().__setattr__(name, value)
 
     @property
     def gamma(self) -> float:
@@ -426,3 +345,54 @@ class OneStepTargetMixin:
         flags = {keys.terminated: terminated, keys.done: terminated if done is None else done.reshape(*shape, 1)}
         inputs = TensorDict({"next": {keys.reward: reward.unsqueeze(-1), **flags}}, shape)
         return self.value_estimator.value_estimate(inputs, next_value=next_value.unsqueeze(-1)).reshape(shape)
+
+    # ------------------------------------------------------------ the output
+    @property
+    def reduction(self) -> str:
+        """``"mean"``, ``"sum"`` or ``"none"`` (set ``None`` for ``"mean"``, as in ``SACLoss``)."""
+        return self._reduction
+
+    @reduction.setter
+    def reduction(self, value: str | None) -> None:
+        value = "mean" if value is None else value
+        if value not in REDUCTIONS:
+            raise ValueError(f"reduction must be one of {REDUCTIONS}, got {value!r}.")
+        self._reduction = value
+
+    def _reduce_outputs(
+        self,
+        losses: dict[str, Tensor],
+        diagnostics: dict[str, Tensor],
+        constants: dict[str, Tensor],
+        trained: Tensor | None = None,
+    ) -> TensorDictBase:
+        """The output, zero where not ``trained`` (``None``: all trained).
+
+        ``reduction="none"`` gives every value per transition (``[B, K]``, ``[B]`` with K = 1),
+        the ``constants`` (one value per batch) at every entry; ``"mean"`` and ``"sum"`` reduce
+        the losses over the trained transitions, and give the diagnostics' mean over them and
+        the constants.
+        """
+        values = {**losses, **diagnostics}
+        if trained is not None:
+            values = {key: torch.where(trained, value, 0.0) for key, value in values.items()}
+        if self.reduction != "none":
+            out = {key: _reduce(values[key], self.reduction, mask=trained) for key in losses}
+            out.update({key: _reduce(values[key], "mean", mask=trained) for key in diagnostics})
+            return TensorDict({**out, **constants}, [])
+        shape = losses["loss_qvalue"].shape
+        values.update({key: value.expand(shape) for key, value in constants.items()})
+        if self.trained_positions == 1 and len(shape) == 2:
+            values, shape = {key: value.squeeze(-1) for key, value in values.items()}, shape[:-1]
+        return TensorDict(values, shape)
+
+    def reset_parameters_recursive(self) -> None:
+        """Resets the parameters of every network: the functional critic and its target, as
+        ``LossModule`` does, and the networks held as submodules (encoder, policy, predictors,
+        prior)."""
+        super().reset_parameters_recursive()
+        for network in self.children():
+            if not isinstance(network, (TensorDictParams, ValueEstimatorBase)):
+                for layer in network.modules():
+                    if callable(getattr(layer, "reset_parameters", None)):
+                        layer.reset_parameters()

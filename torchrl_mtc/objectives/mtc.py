@@ -6,23 +6,20 @@ import math
 from typing import Any
 
 import torch
-from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict import TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModule, dispatch
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 from torchrl.data import TensorSpec
 from torchrl.modules import ProbabilisticActor
-from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import distance_loss
 
 from torchrl_mtc.modules.encoder import GaussianEncoder
 from torchrl_mtc.modules.predictors import ActionPredictor, LatentDynamicsPredictor
 from torchrl_mtc.objectives._common import (
-    OneStepTargetMixin,
     PolicySamples,
-    SliceBatchMixin,
+    SliceLoss,
     SliceLossKeys,
-    TwinCriticMixin,
     next_key,
     resolve_target_entropy,
 )
@@ -36,7 +33,7 @@ from torchrl_mtc.objectives.total_correlation import (
 _LOSS_FUNCTIONS = ("l1", "l2", "smooth_l1")
 
 
-class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
+class MTCLoss(SliceLoss):
     r"""The MTC-SAC loss: SAC on the total-correlation regularised reward, with its dual.
 
     For a batch of ``[B, T]`` history slices, ``T = H + K - 1`` with H = ``history_length`` and
@@ -218,7 +215,7 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
         bound = TotalCorrelationBound(
             encoder, dynamics_predictor, action_predictor, policy, bound_weight=bound_weight,
             policy_history=policy_history, fused_predictor_pass=fused_predictor_pass,
-            stored_action_bound=stored_action_bound, precision=precision, action_key=self.tensor_keys.action,
+            stored_action_bound=stored_action_bound, precision=precision,
         )
         dual = TotalCorrelationDual(alpha_init, target_bound, fixed_alpha=fixed_alpha, device=device)
         # Held outside the module tree: their networks and multiplier are registered here, under
@@ -240,13 +237,8 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
         else:
             self.log_tc_alpha = dual.log_alpha
         self.log_beta = nn.Parameter(torch.tensor(math.log(entropy_init), device=device))
-        self.register_buffer(
-            "target_entropy",
-            torch.tensor(
-                resolve_target_entropy(target_entropy, action_spec, self.policy, self.tensor_keys.action),
-                device=device,
-            ),
-        )
+        entropy = resolve_target_entropy(target_entropy, action_spec, self.policy, self.tensor_keys.action)
+        self.register_buffer("target_entropy", torch.tensor(entropy, device=device))
         self.make_value_estimator(gamma=gamma)
 
     def _load_from_state_dict(
@@ -263,6 +255,7 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
 
     # ------------------------------------------------------------------ keys
     _reads_done = False
+    slice_length_formula = "history_length + trained_positions - 1"
 
     @property
     def _observation_keys(self) -> list[NestedKey]:
@@ -270,23 +263,9 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
 
     @property
     def _output_keys(self) -> list[str]:
-        keys = [
-            *self.loss_keys,
-            "bound",
-            "bound_state",
-            "bound_action",
-            "alpha",
-            "beta",
-            "entropy",
-            "q_value",
-            "q_target",
-            "predictor_nll",
-        ]
+        diagnostics = ["bound", "bound_state", "bound_action", "alpha", "beta", "entropy", "q_value", "q_target"]
+        keys = [*self.loss_keys, *diagnostics, "predictor_nll"]
         return keys if self.reduction == "none" else [*keys, "q_target_std"]
-
-    def _forward_value_estimator_keys(self, **kwargs: Any) -> None:
-        super()._forward_value_estimator_keys(**kwargs)
-        self.total_correlation.action_key = self.tensor_keys.action
 
     # ------------------------------------------------------------ parameters
     @property
@@ -363,7 +342,7 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
         alpha, beta = self.alpha, self.beta
         not_terminated = self._not_terminated(transition)
 
-        bound = self.total_correlation(tensordict, steps, alpha)
+        bound = self.total_correlation(tensordict, steps, alpha, action_key=self.tensor_keys.action)
         samples = bound.samples.policy
         critic_params = self._critic_params(self.qvalue_network_params)
         loss_qvalue, critic = self._critic_loss(transition, samples, bound, alpha, beta, critic_params)
@@ -385,48 +364,11 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
             "q_target": critic["q_target"],
             "predictor_nll": losses["loss_predictor"].detach(),
         }
-        multipliers = {"alpha": alpha, "beta": beta}
-        return self._reduce_outputs(losses, diagnostics, multipliers, trained)
-
-    def _reduce_outputs(
-        self,
-        losses: dict[str, Tensor],
-        diagnostics: dict[str, Tensor],
-        multipliers: dict[str, Tensor],
-        trained: Tensor | None,
-    ) -> TensorDictBase:
-        """The output: ``[B, K]`` values zeroed where not ``trained`` (``None``: all trained).
-
-        ``"none"`` returns them (``[B]`` with K = 1); ``"mean"`` and ``"sum"`` reduce the losses
-        over the trained pairs, the diagnostics are their mean over the trained pairs. The
-        ``multipliers`` (one value per batch) are written at every slot.
-        """
-        values = self._reduce_values(losses, diagnostics, trained)
-        shape = losses["loss_qvalue"].shape
-        per_slot = {key: value.expand(shape) for key, value in multipliers.items()}
-        if self.reduction == "none":
-            values.update(per_slot)
-            if self.trained_positions == 1:
-                values = {key: value.squeeze(-1) for key, value in values.items()}
-            return TensorDict(values, values["loss_qvalue"].shape)
-        values.update({key: value.mean() for key, value in per_slot.items()})
-        q_target = diagnostics["q_target"]
-        values["q_target_std"] = q_target.std() if trained is None else _masked_std(q_target, trained)
-        return TensorDict(values, [])
-
-    def _layout_error(self, batch_size: torch.Size) -> str:
-        if len(batch_size) < 2:
-            return (
-                f"MTCLoss takes a [B, T] batch of history slices with T = history_length + "
-                f"trained_positions - 1 = {self.slice_length}; got "
-                f"batch_size={list(batch_size)} without a time dimension. Sample "
-                "with make_slice_replay_buffer, or view a flat batch with as_slices()."
-            )
-        return (
-            f"the batch's time dimension is {batch_size[-1]} but history_length={self.history_length} "
-            f"and trained_positions={self.trained_positions} need slices of "
-            f"history_length + trained_positions - 1 = {self.slice_length} steps."
-        )
+        constants = {"alpha": alpha, "beta": beta}
+        if self.reduction != "none":
+            q_target = critic["q_target"]
+            constants["q_target_std"] = q_target.std() if trained is None else _masked_std(q_target, trained)
+        return self._reduce_outputs(losses, diagnostics, constants, trained)
 
     def _not_terminated(self, transition: TensorDictBase) -> Tensor:
         """:math:`1 - d_t` as a float ``[B, K]``: bootstrapping stops on termination only."""
@@ -516,7 +458,7 @@ class MTCLoss(OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule):
         objective = (
             -beta * bound.action_log_prob
             + alpha * bound.for_actor
-            + self.gamma * not_terminated * (next_q.min(0).values - beta * samples.next_log_prob)
+            + self.value_estimator.gamma * not_terminated * (next_q.min(0).values - beta * samples.next_log_prob)
         )
         return -objective
 
@@ -539,25 +481,16 @@ def _masked_std(values: Tensor, mask: Tensor) -> Tensor:
 
 
 def _check_arguments(
-    *,
-    history_length: int,
-    trained_positions: int,
-    policy_history: int,
-    entropy_init: float,
-    loss_function: str,
-    num_qvalue_nets: int,
-    dynamics_predictor: LatentDynamicsPredictor | None,
+    *, history_length: int, trained_positions: int, policy_history: int, entropy_init: float,
+    loss_function: str, num_qvalue_nets: int, dynamics_predictor: LatentDynamicsPredictor | None,
 ) -> None:
     if dynamics_predictor is None:
         raise ValueError(
             "MTCLoss needs a dynamics_predictor; for SAC without the regulariser use "
             "torchrl.objectives.SACLoss (or make_loss('sac', ...))."
         )
-    for name, value in (
-        ("history_length", history_length),
-        ("trained_positions", trained_positions),
-        ("policy_history", policy_history),
-    ):
+    positions = {"history_length": history_length, "trained_positions": trained_positions, "policy_history": policy_history}
+    for name, value in positions.items():
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {value!r}.")
     if policy_history > history_length:
@@ -568,9 +501,7 @@ def _check_arguments(
             f"{history_length}."
         )
     if entropy_init <= 0:
-        raise ValueError(
-            f"entropy_init must be > 0 (beta is learned as log beta), got {entropy_init!r}."
-        )
+        raise ValueError(f"entropy_init must be > 0 (beta is learned as log beta), got {entropy_init!r}.")
     if loss_function not in _LOSS_FUNCTIONS:
         raise ValueError(f"loss_function must be one of {_LOSS_FUNCTIONS}, got {loss_function!r}.")
     if num_qvalue_nets < 1:

@@ -19,7 +19,6 @@ from torch import Tensor, nn
 from torchrl.data import TensorSpec
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
-from torchrl.objectives.common import LossModule
 from torchrl.objectives.sac import compute_rsample_log_prob
 from torchrl.objectives.utils import (
     distance_loss,
@@ -28,8 +27,7 @@ from torchrl.objectives.utils import (
 from torchrl_mtc.modules.rpc import RPCEncoder, RPCPredictor, normal_kl
 from torchrl_mtc.objectives._common import (
     OneStepLossKeys,
-    OneStepTargetMixin,
-    TwinCriticMixin,
+    SliceLoss,
     next_key,
     resolve_target_entropy,
 )
@@ -63,7 +61,7 @@ class _Samples:
     actor_log_prob: Tensor
 
 
-class RPCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
+class RPCLoss(SliceLoss):
     r"""The RPC loss: SAC on a latent-predictability regularised reward, with a KL budget.
 
     For a batch of transitions :math:`(s_t, a_t, r_t, s_{t+1})` (``[B]``, or ``[B, 1]`` slices),
@@ -291,12 +289,7 @@ class RPCLoss(OneStepTargetMixin, TwinCriticMixin, LossModule):
                 "RPCLoss trains single transitions: it takes a [B] batch or [B, 1] slices "
                 f"(history_length=1), got batch_size={list(tensordict.batch_size)}."
             )
-        present = set(tensordict.keys(True, True))
-        missing = [key for key in self.in_keys if key not in present]
-        if missing:
-            raise ValueError(
-                f"RPCLoss input is missing the keys {missing} (it needs {self.in_keys})."
-            )
+        self._check_keys(tensordict)
         return tensordict
 
     def _sample(self, batch: TensorDictBase) -> _Samples:

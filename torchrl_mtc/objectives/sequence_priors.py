@@ -32,7 +32,6 @@ from torch import Tensor, nn
 from torchrl.data import TensorSpec
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
-from torchrl.objectives.common import LossModule
 from torchrl.objectives.sac import compute_rsample_log_prob
 from torchrl.objectives.utils import (
     distance_loss,
@@ -46,11 +45,9 @@ from torchrl_mtc.modules._layers import (
 )
 from torchrl_mtc.objectives._common import (
     AbstractLossMeta,
-    OneStepTargetMixin,
     PolicySamples,
-    SliceBatchMixin,
+    SliceLoss,
     SliceLossKeys,
-    TwinCriticMixin,
     next_key,
     resolve_target_entropy,
 )
@@ -262,9 +259,7 @@ class PriorScores:
     diagnostics: dict[str, Tensor] = field(default_factory=dict)
 
 
-class SequencePriorSACLoss(
-    OneStepTargetMixin, TwinCriticMixin, SliceBatchMixin, LossModule, metaclass=AbstractLossMeta
-):
+class SequencePriorSACLoss(SliceLoss, metaclass=AbstractLossMeta):
     r"""SAC on ``[B, H]`` history slices, with a sequence prior in place of the entropy term.
 
     Each row of the batch trains one transition, its last real step t (the last ``True`` of
@@ -430,6 +425,8 @@ class SequencePriorSACLoss(
         return {}
 
     # ------------------------------------------------------------ the loss
+    slice_length_formula = "history_length"
+
     @property
     def slice_length(self) -> int:
         """T = H: each slice trains its last real step."""
@@ -545,13 +542,6 @@ class SequencePriorSACLoss(
             transition, samples.fresh_action, self.qvalue_network_params.detach()
         )
         return alpha * (samples.fresh_log_prob - prior.fresh_score) - q_value.min(0).values
-
-    def _layout_error(self, batch_size: torch.Size) -> str:
-        return (
-            f"{type(self).__name__} takes a [B, H] batch of history slices with H = history_length = "
-            f"{self.history_length}; got batch_size={list(batch_size)}. Sample "
-            "with make_slice_replay_buffer(capacity, slice_length=history_length, num_slices)."
-        )
 
 def _action_chunks(actions: Tensor, steps: Tensor, chunk_length: int) -> tuple[Tensor, Tensor]:
     """The last ``chunk_length`` stored actions up to step ``steps[b]`` of each row.

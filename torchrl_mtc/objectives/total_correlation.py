@@ -147,18 +147,10 @@ class TotalCorrelationBound(nn.Module):
     """
 
     def __init__(
-        self,
-        encoder: GaussianEncoder,
-        dynamics_predictor: LatentDynamicsPredictor,
-        action_predictor: ActionPredictor | None = None,
-        policy: ProbabilisticActor | None = None,
-        *,
-        bound_weight: float = 1e-6,
-        policy_history: int = 1,
-        fused_predictor_pass: bool = True,
-        stored_action_bound: bool = False,
-        precision: str = "fp32",
-        action_key: NestedKey = "action",
+        self, encoder: GaussianEncoder, dynamics_predictor: LatentDynamicsPredictor,
+        action_predictor: ActionPredictor | None = None, policy: ProbabilisticActor | None = None, *,
+        bound_weight: float = 1e-6, policy_history: int = 1, fused_predictor_pass: bool = True,
+        stored_action_bound: bool = False, precision: str = "fp32", action_key: NestedKey = "action",
     ) -> None:
         if not 0.0 <= bound_weight <= 1.0:
             raise ValueError(f"bound_weight (m) must lie in [0, 1], got {bound_weight!r}.")
@@ -188,16 +180,18 @@ class TotalCorrelationBound(nn.Module):
         device = next(self.encoder.parameters()).device
         return torch.autocast(device.type, dtype=torch.bfloat16)
 
-    def forward(self, slices: TensorDictBase, steps: Tensor, alpha: Tensor) -> TotalCorrelation:
+    def forward(
+        self, slices: TensorDictBase, steps: Tensor, alpha: Tensor, action_key: NestedKey | None = None
+    ) -> TotalCorrelation:
         """The bound at the ``steps`` (``[B, K]``, indices into T) of the ``[B, T]`` ``slices``.
 
-        ``slices`` holds the encoder's observation and the action at every step and the next
-        observation (under ``"next"``) at least at the trained steps. ``alpha`` scales the
-        gradient gates of the fused pass.
+        ``slices`` holds the encoder's observation and the action (``action_key``, default
+        :attr:`action_key`) at every step and the next observation (under ``"next"``) at least
+        at the trained steps. ``alpha`` scales the gradient gates of the fused pass.
         """
         samples = self.sample(slices, steps)
         m = self.bound_weight
-        actions = slices.get(self.action_key)
+        actions = slices.get(self.action_key if action_key is None else action_key)
         policy = samples.policy
         if self.stored_action_bound:
             rows = torch.arange(steps.shape[0], device=steps.device).unsqueeze(-1)
@@ -218,15 +212,8 @@ class TotalCorrelationBound(nn.Module):
             action_term = log_q_chi.detach() - action_log_prob.detach()
             value = (1 - m) * state + m * action_term
             for_actor = (1 - m) * (actor_q_eta - samples.log_f_next) + m * (actor_q_chi - action_log_prob)
-        return TotalCorrelation(
-            value=value,
-            state=state,
-            action=action_term,
-            for_actor=for_actor,
-            action_log_prob=action_log_prob,
-            predictor_loss=-(log_q_eta + log_q_chi),
-            samples=samples,
-        )
+        predictor_loss = -(log_q_eta + log_q_chi)
+        return TotalCorrelation(value, state, action_term, for_actor, action_log_prob, predictor_loss, samples)
 
     def sample(self, slices: TensorDictBase, steps: Tensor) -> BoundSamples:
         r"""One encoder call on :math:`s_{1:T}` and the K :math:`s_{t+1}`, one policy call.
@@ -370,11 +357,7 @@ class TotalCorrelationDual(nn.Module):
     """
 
     def __init__(
-        self,
-        alpha_init: float = 1e-6,
-        target_bound: float = -7.0,
-        *,
-        fixed_alpha: bool = False,
+        self, alpha_init: float = 1e-6, target_bound: float = -7.0, *, fixed_alpha: bool = False,
         device: torch.device | str | None = None,
     ) -> None:
         if fixed_alpha and alpha_init < 0:
