@@ -10,8 +10,9 @@ from tensordict import TensorDict
 from torchrl.objectives import ValueEstimators
 from torchrl.objectives.value import TD0Estimator, TDLambdaEstimator
 
-from tests._factories import small_loss
+from tests._factories import small_loss, small_networks
 from tests.golden import GOLDEN_PATH, build_case
+from torchrl_mtc.modules import GaussianEncoder
 
 GOLDEN = torch.load(GOLDEN_PATH, weights_only=True)
 SLICE_LOSSES = ["mtc", "rpc_orig", "lz_sac", "spac"]
@@ -118,3 +119,28 @@ def test_reduction_none_reads_as_mean(name):
     assert loss(batch.clone())["loss_qvalue"].shape == ()
     with pytest.raises(ValueError, match="reduction must be one of \\('mean', 'sum', 'none'\\), got 'max'"):
         loss.reduction = "max"
+
+
+@pytest.mark.parametrize("name", SLICE_LOSSES)
+def test_torchrls_estimator_checks_hold(name):
+    # TorchRL's loss tests: the class form with its value network, and keys renamed on the loss
+    # reach the estimator (set_advantage_keys_through_loss_test)
+    loss, _ = _loss_and_batch(name)
+    loss.make_value_estimator(TD0Estimator, gamma=0.5, value_network=None)
+    assert loss.gamma == pytest.approx(0.5)
+    loss.set_keys(reward="reward2", done="done2", terminated="terminated2")
+    keys = loss.value_estimator.tensor_keys
+    assert (keys.reward, keys.done, keys.terminated) == ("reward2", "done2", "terminated2")
+
+
+def test_the_actors_action_bounds_move_with_it():
+    actor = small_networks().actor.double()
+    bounds = actor.module[-1].distribution_kwargs
+    assert bounds["low"].dtype == bounds["high"].dtype == torch.float64
+    assert not any("low" in key or "high" in key for key in actor.state_dict())
+
+
+def test_the_encoders_in_key_is_deprecated_for_in_keys():
+    with pytest.warns(DeprecationWarning, match="in_keys"):
+        encoder = GaussianEncoder(4, 2, (8,), in_key="obs")
+    assert encoder.in_keys == GaussianEncoder(4, 2, (8,), in_keys=["obs"]).in_keys == ["obs"]
