@@ -133,7 +133,7 @@ def test_rpc_preset_is_one_step_without_action_predictor():
     assert loss.history_length == 1 and loss.bound_weight == 0.0 and loss.action_predictor is None
     out = loss(slice_batch(steps=1))
     assert torch.equal(out["bound"], out["bound_state"])
-    with pytest.raises(ValueError, match="history_length=1"):
+    with pytest.raises(ValueError, match=r"T = history_length \+ trained_positions - 1 = 1; got"):
         loss(slice_batch(steps=4))
 
 
@@ -292,8 +292,7 @@ def test_slices_have_history_length_plus_trained_positions_minus_one_steps():
     loss = small_loss(history_length=4, trained_positions=3)
     assert loss.slice_length == 6
     message = (
-        "time dimension is 4 but history_length=4 and trained_positions=3 need slices of "
-        "history_length + trained_positions - 1 = 6 steps"
+        "T = history_length + trained_positions - 1 = 6; got batch_size=[16, 4], whose time dimension is 4"
     )
     with pytest.raises(ValueError, match=re.escape(message)):
         loss(slice_batch(steps=4))
@@ -648,7 +647,10 @@ def test_every_output_key_agrees_across_predictor_passes_and_reductions(trained_
             out = run(fused, reduction)
             assert set(out.keys()) == set(reference.keys()) | {"q_target_std"}
             for key in reference.keys():
-                expected = reduce(reference[key]) if key in LOSS_KEYS else reference[key].mean()
+                if key in LOSS_KEYS:
+                    expected = reduce(reference[key])
+                else:  # the multipliers as they are, the diagnostics' mean
+                    expected = reference[key].flatten()[0] if key in ("alpha", "beta") else reference[key].mean()
                 assert torch.equal(out[key], expected), (fused, reduction, key)
             assert torch.equal(out["q_target_std"], reference["q_target"].std())
 

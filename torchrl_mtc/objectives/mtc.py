@@ -289,6 +289,11 @@ class MTCLoss(SliceLoss):
         return self.total_correlation.bound_weight
 
     @property
+    def precision(self) -> str:
+        """``"fp32"`` or ``"bf16"``: :attr:`total_correlation`'s, which the critics' forwards follow."""
+        return self.total_correlation.precision
+
+    @property
     def target_bound(self) -> float:
         """:math:`I_p`: :attr:`tc_dual`'s."""
         return self.tc_dual.target_bound
@@ -382,7 +387,7 @@ class MTCLoss(SliceLoss):
         critic (its critic and actor terms share the cast): under ``vmap`` autocast would cast
         them again at every operation of the batching rules, in the forward and in the backward.
         """
-        if self.total_correlation.precision == "bf16":
+        if self.precision == "bf16":
             return params.apply(lambda param: param.to(torch.bfloat16))
         return params
 
