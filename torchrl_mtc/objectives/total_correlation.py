@@ -241,6 +241,8 @@ class TotalCorrelationBound(nn.Module):
                 [2, *steps.shape],
             )
             policy = self._policy_samples(latents)
+        # after the policy's samples: autograd sums a tensor's gradients in the reverse order of
+        # its uses, and this order gives the golden file's gradients bit for bit
         log_f_next = gaussian_log_prob(z_next, z_loc[:, length:], z_scale[:, length:])
         return BoundSamples(z_history, z_next, log_f_next, policy)
 
