@@ -301,3 +301,14 @@ def test_fix3_gpu_check_builds_its_update_on_the_device_it_is_given():
     # drawn by the recipe's slice sampler: some slices start at an episode start
     mask = batch.get(("collector", "mask"))
     assert mask.device == DEVICE and (TRAJECTORY_KEY in batch.keys(True))
+
+
+@pytest.mark.parametrize("fixed_alpha", [False, True])
+def test_the_dual_reads_the_losss_multiplier_after_a_move(fixed_alpha):
+    """``.to(meta)`` gives parameters new objects; the dual, held outside the loss's module tree,
+    must follow, or alpha stays behind on the CPU."""
+    loss = small_loss(fixed_alpha=fixed_alpha, alpha_init=0.1).to(DEVICE)
+    shared = loss.tc_alpha if fixed_alpha else loss.log_tc_alpha
+    assert shared.device == DEVICE
+    assert (loss.tc_dual.fixed_value if fixed_alpha else loss.tc_dual.log_alpha) is shared
+    assert loss.alpha.device == DEVICE

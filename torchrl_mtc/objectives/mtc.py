@@ -283,6 +283,17 @@ class MTCLoss(SliceLoss):
         """The total-correlation multiplier alpha (detached): :attr:`tc_dual`'s."""
         return self.tc_dual.alpha
 
+    def _apply(self, fn, *args, **kwargs):
+        # .to() gives a parameter a new object where the tensor type changes (meta, or
+        # torch.__future__.set_swap_module_params_on_conversion): the dual, outside the module
+        # tree, must keep reading the loss's multiplier
+        super()._apply(fn, *args, **kwargs)
+        if self.fixed_alpha:
+            self.tc_dual.fixed_value = self.tc_alpha
+        else:
+            self.tc_dual.log_alpha = self.log_tc_alpha
+        return self
+
     @property
     def bound_weight(self) -> float:
         """m, the weight of the action term: :attr:`total_correlation`'s."""
