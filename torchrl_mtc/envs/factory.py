@@ -84,24 +84,24 @@ def make_dmc_env(
         from torchrl_mtc.envs.pixels import make_dmc_pixel_env  # imports dm_control
 
         pixel_env = make_dmc_pixel_env(
-            domain,
-            task,
-            seed,
-            frame_stack=1,
-            action_repeat=frame_skip,
-            image_size=image_size,
-            camera_id=camera_id,
+            domain, task, seed, frame_stack=1, action_repeat=frame_skip, image_size=image_size, camera_id=camera_id
         )
         return pixel_env.to(device)
     check_dmc_task(domain, task)
     env = DMControlEnv(domain, task, frame_skip=frame_skip, device=device)
+    env.set_seed(seed)
+    return TransformedEnv(env, Compose(*_flat_observation(env, observation_keys, f"{domain} {task}"), DoubleToFloat()))
+
+
+def _flat_observation(env: DMControlEnv, observation_keys: Sequence[str] | None, name: str) -> list[Transform]:
+    """The transforms that concatenate ``env``'s entries, in ``observation_keys``' order
+    (dm_control's where None), into one ``"observation"`` vector."""
     entries = list(env.observation_spec.keys())
     if observation_keys is None:
         observation_keys = entries
     elif sorted(observation_keys) != sorted(entries):
         raise ValueError(
-            f"observation_keys={list(observation_keys)} is not an order of the entries of "
-            f"{domain} {task}: {entries}, each once."
+            f"observation_keys={list(observation_keys)} is not an order of the entries of {name}: {entries}, each once."
         )
     # CatTensors joins entries of one rank: multi-dimensional entries are flattened first.
     transforms: list[Transform] = [
@@ -109,16 +109,7 @@ def make_dmc_env(
         for key, spec in env.observation_spec.items()
         if len(spec.shape) > 1
     ]
-    transforms.append(
-        CatTensors(
-            list(observation_keys),
-            out_key="observation",
-            sort=False,
-            unsqueeze_if_oor=True,
-        )
-    )
-    env.set_seed(seed)
-    return TransformedEnv(env, Compose(*transforms, DoubleToFloat()))
+    return [*transforms, CatTensors(list(observation_keys), out_key="observation", sort=False, unsqueeze_if_oor=True)]
 
 
 def concatenated_observation_keys(

@@ -2,7 +2,17 @@
 
 ``recipes/evaluate.py`` runs it on the policy of a run folder; any other TorchRL policy runs
 through it the same way, so a policy trained elsewhere gets the same CSVs and figures, which
-``recipes/aggregate.py`` reads beside the library's runs.
+``recipes/aggregate.py`` reads beside the library's runs. The files, in an output folder:
+
+- ``robustness.csv`` and ``robustness.png`` for the paper's four sweeps, or
+  ``robustness_<name>.csv/.png`` for other sweeps (``_``-joined names), so that one more sweep
+  never replaces the paper's: one row per episode with the columns :data:`ROBUSTNESS_COLUMNS`
+  (and ``success`` where the env logs it); the figure shows the mean return per level with 90%
+  intervals over episodes, each panel's axis labelled by its sweep;
+- with ``metrics``: ``compressibility.csv`` (compressed bytes of each trajectory),
+  ``predictability.csv`` (held-out NLL per horizon), ``trajectory.csv`` (the first trajectory's
+  states and actions) and ``trajectories.png``;
+- with ``video``: ``episode.mp4``, one deterministic episode of the unperturbed env.
 """
 
 from __future__ import annotations
@@ -63,20 +73,8 @@ def evaluate_policy(
     video_fps: int = 30,
     on_episodes: Callable[[int], None] | None = None,
 ) -> list[Path]:
-    """Evaluates ``policy`` under perturbation sweeps and measures its trajectories (paper section 5).
-
-    Writes into ``out``:
-
-    - ``robustness.csv`` and ``robustness.png`` for the paper's four sweeps, or
-      ``robustness_<name>.csv/.png`` for other sweeps (``_``-joined names), so that one more
-      sweep never replaces the paper's: one row per episode with the columns
-      :data:`ROBUSTNESS_COLUMNS` (and ``success`` where the env logs it); the figure shows the
-      mean return per level with 90% intervals over episodes, each panel's axis labelled by
-      its sweep;
-    - with ``metrics``: ``compressibility.csv`` (compressed bytes of each trajectory),
-      ``predictability.csv`` (held-out NLL per horizon), ``trajectory.csv`` (the first
-      trajectory's states and actions) and ``trajectories.png``;
-    - with ``video``: ``episode.mp4``, one deterministic episode of the unperturbed env.
+    """Evaluates ``policy`` under perturbation sweeps and measures its trajectories (paper section 5),
+    writing the files the module's docstring lists into ``out``.
 
     Before anything runs, an env of ``base_perturbation`` is checked against the policy's
     observation: ``observation_key`` present, of ``observation_shape`` and concatenated from
@@ -152,18 +150,9 @@ def evaluate_policy(
     rows = []
     for sweep in resolved:
         sweep_rows = robustness_sweep(
-            policy,
-            env_fn,
-            sweep,
-            episodes=episodes,
-            max_steps=max_steps,
-            workers=workers,
-            parallel=parallel,
-            seed=seed,
-            base_perturbation=base_perturbation,
-            observation_shape=observation_shape,
-            observation_key=observation_key,
-            on_episodes=on_episodes,
+            policy, env_fn, sweep, episodes=episodes, max_steps=max_steps, workers=workers, parallel=parallel,
+            seed=seed, base_perturbation=base_perturbation, observation_shape=observation_shape,
+            observation_key=observation_key, on_episodes=on_episodes,
         )
         rows.extend({**labels, **row} for row in sweep_rows)
     columns = ROBUSTNESS_COLUMNS + (("success",) if "success" in rows[0] else ())
@@ -173,24 +162,13 @@ def evaluate_policy(
         plot_sweeps(rows, resolved, out / f"{stem}.png", title),
     ]
     if metrics:
-        steps = min(trajectory_steps, max_steps)
         env = make_batched_env(
             functools.partial(env_fn, base_perturbation), min(workers or trajectories, trajectories), parallel
         )
         env.set_seed(seed)
-        states, actions = collect_trajectories(policy, env, trajectories, steps, observation_key=observation_key)
-        env.close()
-        if on_episodes is not None:
-            on_episodes(trajectories)
-        files += write_trajectory_metrics(
-            out,
-            labels,
-            states,
-            actions,
-            horizons=horizons,
-            predictor_epochs=predictor_epochs,
-            seed=seed,
-            plot_steps=min(steps, 250),
+        files += _measure_trajectories(
+            policy, env, out, labels, trajectories, min(trajectory_steps, max_steps), observation_key,
+            horizons=horizons, predictor_epochs=predictor_epochs, seed=seed, on_episodes=on_episodes,
         )
     if video:
         env = env_fn(base_perturbation)
@@ -198,6 +176,32 @@ def evaluate_policy(
         files.append(record_episode(policy, env, out / "episode.mp4", max_steps, fps=video_fps)[0])
         env.close()
     return files
+
+
+def _measure_trajectories(
+    policy: TensorDictModuleBase,
+    env: EnvBase,
+    out: Path,
+    labels: Mapping[str, Any],
+    trajectories: int,
+    steps: int,
+    observation_key: NestedKey,
+    *,
+    horizons: Sequence[int],
+    predictor_epochs: int,
+    seed: int,
+    on_episodes: Callable[[int], None] | None,
+) -> list[Path]:
+    """Collects ``trajectories`` of ``steps`` from the batched ``env`` (closed after) and writes
+    their metrics (:func:`write_trajectory_metrics`)."""
+    states, actions = collect_trajectories(policy, env, trajectories, steps, observation_key=observation_key)
+    env.close()
+    if on_episodes is not None:
+        on_episodes(trajectories)
+    return write_trajectory_metrics(
+        out, labels, states, actions, horizons=horizons, predictor_epochs=predictor_epochs, seed=seed,
+        plot_steps=min(steps, 250),
+    )
 
 
 def _resolve_sweeps(
