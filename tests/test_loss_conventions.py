@@ -10,9 +10,10 @@ from tensordict import TensorDict
 from torchrl.objectives import ValueEstimators
 from torchrl.objectives.value import TD0Estimator, TDLambdaEstimator
 
-from tests._factories import small_loss, small_networks
+from tests._factories import OBS_DIM, action_spec, slice_batch, small_loss, small_networks
 from tests.golden import GOLDEN_PATH, build_case
-from torchrl_mtc.modules import GaussianEncoder
+from torchrl_mtc.modules import GaussianEncoder, make_mtc_networks
+from torchrl_mtc.objectives import make_loss
 
 GOLDEN = torch.load(GOLDEN_PATH, weights_only=True)
 SLICE_LOSSES = ["mtc", "rpc_orig", "lz_sac", "spac"]
@@ -144,3 +145,25 @@ def test_the_encoders_in_key_is_deprecated_for_in_keys():
     with pytest.warns(DeprecationWarning, match="in_keys"):
         encoder = GaussianEncoder(4, 2, (8,), in_key="obs")
     assert encoder.in_keys == GaussianEncoder(4, 2, (8,), in_keys=["obs"]).in_keys == ["obs"]
+
+
+def test_networks_and_loss_with_a_renamed_action_key():
+    """``NetworkSpec(action_key=...)`` and ``set_keys(action=...)`` rename the action the actor
+    writes, the critic reads and the loss takes; the loss then needs no ``("next", <action>)`` and
+    gives the outputs of the default key on the same weights and batch."""
+    sizes = {"latent_dim": 8, "encoder_hidden": (32,), "actor_hidden": (32,), "critic_hidden": (32,),
+             "predictor_lstm_hidden": 16, "predictor_mlp_hidden": (16,)}
+    losses = {}
+    for key in ("action", "act"):
+        torch.manual_seed(0)
+        networks = make_mtc_networks(OBS_DIM, action_spec(), action_key=key, **sizes)
+        losses[key] = make_loss("mtc", networks, history_length=4)
+        losses[key].set_keys(action=key)
+    assert "act" in losses["act"].in_keys and ("next", "act") not in losses["act"].in_keys
+    batch = slice_batch(steps=losses["act"].slice_length)
+    torch.manual_seed(1)
+    expected = losses["action"](batch.clone())
+    torch.manual_seed(1)
+    renamed = losses["act"](batch.clone().rename_key_("action", "act"))
+    for name in ("loss_qvalue", "loss_actor", "loss_predictor", "loss_entropy"):
+        torch.testing.assert_close(renamed[name], expected[name], rtol=0, atol=0)

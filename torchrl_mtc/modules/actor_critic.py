@@ -72,14 +72,16 @@ def make_policy(
 
 
 def latent_policy(
-    latent_dim: int, action_spec: TensorSpec, hidden: Sequence[int], history: int = 1
+    latent_dim: int, action_spec: TensorSpec, hidden: Sequence[int], history: int = 1,
+    action_key: NestedKey = "action",
 ) -> ProbabilisticActor:
     r"""MTC's policy: :math:`\pi_\phi(a_t \mid z_t)` on ``"z"`` for ``history=1``, else
-    :math:`\pi_\phi(a_t \mid z_{t-H+1}, \dots, z_t)` on the ``"latent_history"`` of H latents."""
+    :math:`\pi_\phi(a_t \mid z_{t-H+1}, \dots, z_t)` on the ``"latent_history"`` of H latents;
+    it writes ``action_key``."""
     check_positive_int("policy_history", history)
     if history == 1:
-        return make_policy(latent_dim, action_spec, hidden)
-    return make_policy(history * latent_dim, action_spec, hidden, z_key=LATENT_HISTORY_KEY)
+        return make_policy(latent_dim, action_spec, hidden, action_key=action_key)
+    return make_policy(history * latent_dim, action_spec, hidden, z_key=LATENT_HISTORY_KEY, action_key=action_key)
 
 
 class DistributionBounds(nn.Module):

@@ -80,6 +80,8 @@ class NetworkSpec:
             policy reads the encoder's latents of the H observations, plain SAC's MLP the H
             observations. The critic reads the current observation. State vectors only, and
             not ``"rpc"``.
+        action_key: the entry the actor writes and the critic reads (``MTCLoss.set_keys(action=...)``
+            and the env's action key must name it too); not ``"rpc"``.
 
     Examples:
         >>> from torchrl.data import Bounded
@@ -106,6 +108,7 @@ class NetworkSpec:
     action_predictor: bool = True
     pixel_trunk: PixelTrunkSizes = field(default_factory=PixelTrunkSizes)
     policy_history: int = 1
+    action_key: str = "action"
 
     def __post_init__(self) -> None:
         for name in ("observation_shape", "encoder_hidden", "actor_hidden", "critic_hidden", "predictor_mlp_hidden"):
@@ -136,6 +139,8 @@ class NetworkSpec:
         if self.architecture == "rpc" and self.is_pixels:
             raise ValueError("architecture='rpc' (RPC-Orig) reads state vectors, not pixels.")
         check_positive_int("policy_history", self.policy_history)
+        if self.action_key != "action" and self.architecture == "rpc":
+            raise ValueError(f"action_key={self.action_key!r}: RPC-Orig's networks write 'action' only.")
         if self.policy_history > 1 and (self.is_pixels or self.architecture == "rpc"):
             raise ValueError(
                 f"policy_history={self.policy_history} stacks state vectors for the MTC and SAC "
@@ -242,7 +247,7 @@ class NetworkSpec:
         encoder = GaussianEncoder(
             features, self.latent_dim, self.encoder_hidden, in_keys=[self.observation_key], trunk=trunk
         )
-        policy = latent_policy(self.latent_dim, action_spec, self.actor_hidden, self.policy_history)
+        policy = latent_policy(self.latent_dim, action_spec, self.actor_hidden, self.policy_history, self.action_key)
         return encoder, policy, make_actor(encoder, policy, history=self.policy_history)
 
     def _sac_actor(
@@ -254,13 +259,15 @@ class NetworkSpec:
             self.actor_hidden,
             observation_key=self.actor_observation_key,
             trunk=trunk,
+            action_key=self.action_key,
         )
 
     def _critic(self, trunk: DetachedTrunk | None, features: int, action_dim: int) -> ValueOperator:
         """Q(s, a) on the current observation: an MLP, or on pixels a head on the shared trunk."""
+        keys = {"observation_key": self.observation_key, "action_key": self.action_key}
         if trunk is None:
-            return make_critic(features, action_dim, self.critic_hidden, observation_key=self.observation_key)
-        return make_pixel_critic(trunk.trunk, action_dim, self.critic_hidden, observation_key=self.observation_key)
+            return make_critic(features, action_dim, self.critic_hidden, **keys)
+        return make_pixel_critic(trunk.trunk, action_dim, self.critic_hidden, **keys)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain numbers, strings, lists and dicts (safe inside ``weights_only`` files)."""

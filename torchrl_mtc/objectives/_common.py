@@ -32,7 +32,8 @@ def resolve_target_entropy(
 ) -> float:
     """SAC's target entropy: a number as given, or ``-dim(A)`` for ``"auto"``.
 
-    The action's size comes from ``action_spec``, else from the actor's ``spec``.
+    The action's size comes from ``action_spec``, else from the actor's ``spec`` at
+    ``action_key`` or, the loss's keys being set after it is built, at the key the actor samples.
 
     Raises:
         ValueError: for ``"auto"`` when neither spec names the action.
@@ -41,7 +42,8 @@ def resolve_target_entropy(
         return float(target_entropy)
     spec = action_spec if action_spec is not None else getattr(actor, "spec", None)
     if isinstance(spec, Composite):
-        spec = spec.get(action_key, None)
+        keys = [key for key in (action_key, *getattr(actor, "dist_sample_keys", ())) if key in spec.keys(True)]
+        spec = spec[keys[0]] if keys else None
     if spec is None:
         raise ValueError(
             "target_entropy='auto' needs the action's size: pass action_spec or a numeric "
