@@ -393,6 +393,11 @@ def test_a_dump_holds_the_filled_slots_only_and_a_full_one_of_old_still_loads(tm
     for rb in (buffer, *restored):
         rb.extend(batches[7])
         rb.extend(batches[8])
+    _assert_same_samples(buffer, restored)
+
+
+def _assert_same_samples(buffer, restored) -> None:
+    """Each of ``restored`` samples what ``buffer`` samples, for three seeds."""
     for seed in range(3):
         torch.manual_seed(seed)
         expected = buffer.sample()
@@ -424,12 +429,7 @@ def test_a_pixel_dump_holds_the_written_frames_only_and_a_full_one_of_old_still_
     restored[1].loads(tmp_path / "old")
     for rb in (buffer, *restored):  # trajectories open in the pool go on after the dump
         rb.extend(rollout[2])
-    for seed in range(3):
-        torch.manual_seed(seed)
-        expected = buffer.sample()
-        for rb in restored:
-            torch.manual_seed(seed)
-            assert (rb.sample() == expected).all()
+    _assert_same_samples(buffer, restored)
 
 
 def test_loads_never_unpickles(tmp_path, monkeypatch):
