@@ -35,7 +35,7 @@ from torchrl_mtc.objectives import (
     preset,
 )
 from torchrl_mtc.training import (
-    METRIC_COLUMNS,
+    RUN_COLUMNS,
     CheckpointManager,
     MetricsCSV,
     UpdateStep,
@@ -73,7 +73,9 @@ class TrainingRun:
         # the replay keeps only what the loss reads: not the actor's latents, Gaussian and log-prob
         self.replay = make_replay(cfg, self.spec, self.device, unread_policy_entries(self.networks.actor, self.loss))
         self.checkpoints = CheckpointManager(folder.path / "checkpoints", cfg.checkpoint.keep_last)
-        self.metrics = MetricsCSV(folder.path / "metrics.csv", METRIC_COLUMNS)
+        algo = preset(cfg.algo.preset)
+        self.metric_names = algo.metric_names  # the loss's output keys a run logs under other names
+        self.metrics = MetricsCSV(folder.path / "metrics.csv", (*RUN_COLUMNS, *algo.metric_columns(self.loss)))
         self.logger = make_logger(cfg, folder.path)
         # resolved once, as every checkpoint saves it: a resume compares it with its own
         self.config_yaml = OmegaConf.to_yaml(cfg, resolve=True)
@@ -121,7 +123,7 @@ class TrainingRun:
         """One update on a replay sample; its losses and diagnostics."""
         out = self.update_step(self.replay.sample())
         self.progress.updates = self.update_step.calls
-        return loss_stats(self.loss, out)
+        return loss_stats(out, self.metric_names)
 
     def log(self, row: dict[str, float]) -> None:
         self.metrics.append(row)

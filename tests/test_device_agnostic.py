@@ -275,7 +275,7 @@ def test_fix6_loss_stats_reads_every_scalar_in_one_copy():
         out = step(slice_batch(steps=step.loss.slice_length).to(DEVICE))
     audit = DeviceAudit()
     with audit:
-        stats = loss_stats(step.loss, out)
+        stats = loss_stats(out)
     assert [event.kind for event in audit.events] == [TO_HOST], "\n".join(map(str, audit.events))
     assert set(stats) == {key for key, value in out.items() if value.numel() == 1}
 
@@ -285,7 +285,7 @@ def test_loss_stats_gives_the_values_item_gives():
     out = loss(slice_batch(steps=loss.slice_length)).detach()
     scalars = {key: value for key, value in out.items() if value.numel() == 1}
     assert len(scalars) > 10
-    assert loss_stats(loss, out) == {key: value.item() for key, value in scalars.items()}
+    assert loss_stats(out) == {key: value.item() for key, value in scalars.items()}
 
 
 def test_fix3_gpu_check_builds_its_update_on_the_device_it_is_given():

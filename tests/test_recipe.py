@@ -80,7 +80,7 @@ def test_each_algo_trains_on_finger_spin(tmp_path, algo, history):
         overrides.append(f"algo.history_length={history}")
     run_recipe(tmp_path, *overrides)
     rows = check_run_folder(tmp_path, 400, history)
-    bound_logged = any(row["bound"] for row in rows)
+    bound_logged = any(row.get("bound") for row in rows)
     assert bound_logged == (algo in ("mtc", "mtc_noa", "rpc"))
     _, payload = load_policy(tmp_path / "policy.pt")
     architecture = {"rpc_orig": "rpc", "sac": "sac", "lz_sac": "sac", "spac": "sac"}.get(algo, "mtc")

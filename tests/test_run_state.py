@@ -14,7 +14,9 @@ from tensordict import TensorDict
 from tests._factories import small_loss, small_networks
 from torchrl_mtc.data import make_slice_replay_buffer
 from torchrl_mtc.modules.spec import NetworkSpec
+from torchrl_mtc.objectives import PRESETS
 from torchrl_mtc.training import (
+    RUN_COLUMNS,
     CheckpointManager,
     MetricsCSV,
     Progress,
@@ -29,7 +31,6 @@ from torchrl_mtc.training import (
     save_checkpoint,
     save_policy,
 )
-from torchrl_mtc.training.run_state import METRIC_COLUMNS
 
 
 def _transitions(count: int, start: int = 0) -> TensorDict:
@@ -51,7 +52,7 @@ class _Run:
         self.optimizers = make_optimizers(self.loss.parameter_groups(), 1e-3)
         self.replay = make_slice_replay_buffer(1000, 4, 2)
         self.checkpoints = CheckpointManager(folder / "checkpoints", keep_last)
-        self.metrics = MetricsCSV(folder / "metrics.csv", METRIC_COLUMNS)
+        self.metrics = MetricsCSV(folder / "metrics.csv", (*RUN_COLUMNS, *PRESETS["mtc"].metric_columns(self.loss)))
 
     def save(self, progress):
         payload = policy_payload(self.spec, self.actor, self.actor.spec["action"])
@@ -70,6 +71,21 @@ def _saved_run(folder, frames=(100, 200, 300)):
         run.replay.extend(_transitions(100, start=value - 100))
         run.save(Progress(frames=value, updates=value // 2))
     return run
+
+
+def test_a_metrics_file_grows_by_the_columns_it_lacks_and_keeps_those_it_has(tmp_path):
+    path = tmp_path / "metrics.csv"
+    old = MetricsCSV(path, ["frames", "loss", "kl"])
+    for frames in (100, 200, 300):
+        old.append({"frames": frames, "loss": frames / 100, "kl": 0.5})
+    path.write_text(path.read_text() + "400,4.")  # torn by a kill
+
+    resumed = MetricsCSV(path, ["frames", "loss", "bound"])
+    resumed.truncate_after(200)
+    resumed.append({"frames": 300, "loss": 3.5, "bound": 0.25})
+
+    assert resumed.columns == ["frames", "loss", "kl", "bound"]
+    assert path.read_text().splitlines() == ["frames,loss,kl,bound", "100,1.0,0.5,", "200,2.0,0.5,", "300,3.5,,0.25"]
 
 
 def test_each_kept_checkpoint_keeps_its_replay_dump(tmp_path):

@@ -162,12 +162,31 @@ class Preset:
     learned_alpha: bool = False
     #: the observations it trains on
     observation: Literal["any", "states", "pixels"] = "any"
+    #: the ``metrics.csv`` names of the loss's output keys that a run logs under another name
+    metric_names: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fixes", MappingProxyType(dict(self.fixes)))
+        object.__setattr__(self, "metric_names", MappingProxyType(dict(self.metric_names)))
+
+    def metric_columns(self, loss: LossModule) -> tuple[str, ...]:
+        """The ``metrics.csv`` columns of ``loss`` (this preset's): its ``out_keys``, renamed by
+        :attr:`metric_names`.
+
+        Examples:
+            >>> from torchrl.data import Bounded
+            >>> from torchrl_mtc.modules import make_mtc_networks
+            >>> nets = make_mtc_networks(9, Bounded(-1.0, 1.0, shape=(2,)), actor_hidden=(32,),
+            ...                          critic_hidden=(32,))
+            >>> PRESETS["sac"].metric_columns(make_loss("sac", nets))
+            ('loss_actor', 'loss_qvalue', 'loss_entropy', 'beta', 'entropy')
+        """
+        return tuple(self.metric_names.get(key, key) for key in loss.out_keys)
 
 
 _ONE_STEP = {"history_length": 1, "trained_positions": 1}
+# SAC-style losses name their entropy temperature "alpha"; runs log it as MTC's "beta".
+_SAC_METRIC_NAMES = {"loss_alpha": "loss_entropy", "alpha": "beta"}
 
 #: The presets: ``mtc``, its ablations and RPC on ``MTCLoss``; SAC on TorchRL's ``SACLoss`` (plain
 #: SAC networks, or MTC's actor for ``sac_encoder``); the sequence priors LZ-SAC and SPAC
@@ -178,19 +197,19 @@ PRESETS: Mapping[str, Preset] = MappingProxyType({
     "mtc_noa": Preset(_mtc_loss, "mtc", _MTC_ARGUMENTS, {"bound_weight": 0.0}, regularised=True, history_policy=True),
     "rpc": Preset(_mtc_loss, "mtc", _MTC_ARGUMENTS, {"history_length": 1, "bound_weight": 0.0}, regularised=True,
                   history_policy=True),
-    "sac": Preset(_sac_loss, "sac", fixes=_ONE_STEP, history_policy=True),
-    "sac_encoder": Preset(_sac_loss, "mtc", fixes=_ONE_STEP, history_policy=True),
+    "sac": Preset(_sac_loss, "sac", fixes=_ONE_STEP, history_policy=True, metric_names=_SAC_METRIC_NAMES),
+    "sac_encoder": Preset(_sac_loss, "mtc", fixes=_ONE_STEP, history_policy=True, metric_names=_SAC_METRIC_NAMES),
     "lz_sac": Preset(_lz_sac_loss, "sac", _SAC_ARGUMENTS | {"min_chunk_length", "resolution"},
-                     {"history_length": 50, "trained_positions": 1}),
+                     {"history_length": 50, "trained_positions": 1}, metric_names=_SAC_METRIC_NAMES),
     "spac": Preset(_spac_loss, "sac", _SAC_ARGUMENTS | {"min_chunk_length", *_PRIOR_ARGUMENTS},
-                   {"history_length": 20, "trained_positions": 1}),
+                   {"history_length": 20, "trained_positions": 1}, metric_names=_SAC_METRIC_NAMES),
     "curl": Preset(_pixel_auxiliary_loss(CURLLoss), "sac", _SAC_ARGUMENTS | {"trunk_tau"}, _ONE_STEP,
-                   observation="pixels"),
+                   observation="pixels", metric_names=_SAC_METRIC_NAMES),
     "sac_ae": Preset(_pixel_auxiliary_loss(SACAELoss, "latent_penalty", "decoder_weight_decay"), "sac",
                      _SAC_ARGUMENTS | {"trunk_tau", "latent_penalty", "decoder_weight_decay"}, _ONE_STEP,
-                     observation="pixels"),
+                     observation="pixels", metric_names=_SAC_METRIC_NAMES),
     "rpc_orig": Preset(_rpc_orig_loss, "rpc", _SAC_ARGUMENTS | set(_RPC_ORIG_ARGUMENTS), _ONE_STEP,
-                       learned_alpha=True, observation="states"),
+                       learned_alpha=True, observation="states", metric_names=_SAC_METRIC_NAMES),
 })
 
 

@@ -21,7 +21,7 @@ from torchrl_mtc.training.policy_file import (
 from torchrl_mtc.training.run_lock import RunFolderInUseError, RunLock
 from torchrl_mtc.training.run_state import (
     CHECKPOINT_FORMAT,
-    METRIC_COLUMNS,
+    RUN_COLUMNS,
     Progress,
     load_optimizer_state,
     loss_stats,
@@ -33,10 +33,10 @@ from torchrl_mtc.training.update import UpdateStep, use_compilable_lstms
 
 __all__ = [
     "CHECKPOINT_FORMAT",
-    "METRIC_COLUMNS",
     "CheckpointManager",
     "MetricsCSV",
     "Progress",
+    "RUN_COLUMNS",
     "RunFolderInUseError",
     "RunLock",
     "RunTimeEstimate",

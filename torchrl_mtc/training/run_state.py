@@ -1,4 +1,4 @@
-"""The state of a training run: its counters, its metric columns, and what a checkpoint holds.
+"""The state of a training run: its counters, the columns every run logs, and what a checkpoint holds.
 
 A checkpoint is ``checkpoint_<frames>.pt`` (tensors, numbers and strings; loads with
 ``weights_only=True``) and, optionally, the replay buffer's dump ``replay_<frames>/`` beside it.
@@ -22,15 +22,15 @@ import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import ReplayBuffer
-from torchrl.objectives import LossModule, SACLoss
+from torchrl.objectives import LossModule
 
-from torchrl_mtc.objectives import MTCLoss, RPCLoss, SequencePriorSACLoss
 from torchrl_mtc.training.checkpoint import (
     CHECKPOINT_PATTERN,
     CheckpointManager,
@@ -41,25 +41,9 @@ from torchrl_mtc.training.checkpoint import (
 from torchrl_mtc.training.metrics_log import MetricsCSV
 
 CHECKPOINT_FORMAT = "torchrl-mtc-checkpoint"
-LOGGED_DIAGNOSTICS = (
-    "alpha",
-    "beta",
-    "bound",
-    "bound_state",
-    "bound_action",
-    "entropy",
-    "q_value",
-    "q_target",
-    "q_target_std",
-    "predictor_nll",
-    "lz_bonus",
-    "prior_log_prob",
-    "chunk_length",
-    "kl",
-    "lambda",
-)
-#: The columns of a run's ``metrics.csv``: counters, returns, every loss key and diagnostic.
-METRIC_COLUMNS = (
+#: The columns of every run's ``metrics.csv``; its loss's columns follow them
+#: (:meth:`~torchrl_mtc.objectives.presets.Preset.metric_columns`).
+RUN_COLUMNS = (
     "frames",
     "updates",
     "time_s",
@@ -68,26 +52,18 @@ METRIC_COLUMNS = (
     "eval_return",
     "eval_return_std",
     "eval_success",
-    *MTCLoss.loss_keys,
-    "loss_prior",
-    "loss_curl",
-    "loss_reconstruction",
-    "loss_lambda",
-    *LOGGED_DIAGNOSTICS,
 )
-# SAC-style losses name their entropy temperature "alpha"; runs log it as MTC's "beta".
-_SAC_RENAMES = {"loss_alpha": "loss_entropy", "alpha": "beta"}
 _REPLAY_PREFIX = "replay_"
 
 
-def loss_stats(loss: LossModule, out: TensorDictBase) -> dict[str, float]:
-    """The scalar entries of a loss output under the run's metric names.
+def loss_stats(out: TensorDictBase, metric_names: Mapping[str, str] = MappingProxyType({})) -> dict[str, float]:
+    """The scalar entries of a loss output, renamed by ``metric_names`` (a preset's, see
+    :attr:`~torchrl_mtc.objectives.presets.Preset.metric_names`).
 
     They reach the host in one copy (one stacked float64 tensor), not one synchronising
     ``.item()`` each.
     """
-    renames = _SAC_RENAMES if isinstance(loss, (SACLoss, SequencePriorSACLoss, RPCLoss)) else {}
-    scalars = {renames.get(key, key): value for key, value in out.items() if value.numel() == 1}
+    scalars = {metric_names.get(key, key): value for key, value in out.items() if value.numel() == 1}
     if not scalars:
         return {}
     values = torch.stack([value.detach().reshape(()).double() for value in scalars.values()])
@@ -130,7 +106,7 @@ class Progress:
         }
         if self.train_returns:
             row["train_return"] = float(np.mean(self.train_returns))
-        row.update({k: v / self.stat_count for k, v in self.stat_sums.items() if k in METRIC_COLUMNS})
+        row.update({k: v / self.stat_count for k, v in self.stat_sums.items()})
         self.train_returns, self.stat_sums, self.stat_count = [], {}, 0
         return row
 
