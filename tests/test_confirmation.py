@@ -3,21 +3,16 @@
 from __future__ import annotations
 
 import csv
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
+from torchrl_mtc.analysis import aggregate, find_runs, write_confirmation
 from torchrl_mtc.metrics import benjamini_hochberg, difference_interval, permutation_test
 
 ROOT = Path(__file__).resolve().parents[1]
-RECIPES = ROOT / "recipes"
-sys.path.insert(0, str(RECIPES))
-from aggregate import find_runs, main, write_confirmation  # noqa: E402
-
-sys.path.remove(str(RECIPES))
 WALKER_STAND = ROOT / "docs" / "results" / "walker_stand"
 PREREGISTERED = WALKER_STAND / "preregistered.yaml"
 
@@ -60,8 +55,7 @@ def campaign(tmp_path: Path) -> Path:
 
 
 def test_confirmation_tests_the_preregistered_seeds_only(campaign: Path, tmp_path: Path) -> None:
-    out = tmp_path / "aggregate"
-    main([str(campaign), "--out", str(out), "--reps", "50", "--preregistered", str(PREREGISTERED)])
+    out = aggregate(campaign, out=tmp_path / "aggregate", reps=50, preregistered=PREREGISTERED)
     rows = {row["hypothesis"]: row for row in _rows(out / "confirmation.csv")}
     h1, h2 = rows["H1"], rows["H2"]
     assert h1["method_seeds"] == h1["baseline_seeds"] == "3 4 5 6 7"

@@ -15,6 +15,7 @@ import torch
 from omegaconf import OmegaConf
 
 from tests._factories import TINY_RECIPE_OVERRIDES
+from torchrl_mtc.analysis import aggregate, write_comparison
 from torchrl_mtc.envs import METAWORLD_SWEEPS, PAPER_SWEEPS, env_suite, make_env
 from torchrl_mtc.evaluation import (
     collect_trajectories,
@@ -27,7 +28,6 @@ from torchrl_mtc.metrics import mean_confidence_interval
 ROOT = Path(__file__).resolve().parents[1]
 RECIPES = ROOT / "recipes"
 sys.path.insert(0, str(RECIPES))
-from aggregate import aggregate, write_comparison  # noqa: E402
 from evaluate_utils import check_observation, check_settings, load_run, make_env_fn, sweep_names  # noqa: E402
 
 sys.path.remove(str(RECIPES))
