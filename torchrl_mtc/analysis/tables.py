@@ -50,6 +50,8 @@ METHOD_ORDER = (
 Cells = Mapping[tuple[str, str], Mapping[int, Sequence[float]]]
 # (task, metric, where on its curve) -> method -> one value per seed: what comparison.csv compares
 SeedSamples = dict[tuple[str, str, str], dict[str, np.ndarray]]
+# perturbation -> level -> (task, method) -> seed -> episode returns
+SweepCells = dict[str, dict[float, dict[tuple[str, str], dict[int, list[float]]]]]
 
 
 def in_paper_order(methods: Iterable[str]) -> list[str]:
@@ -198,9 +200,9 @@ def learning_curves(
     return rows, figures
 
 
-def robustness_cells(rows: Iterable[Mapping[str, str]]) -> dict[str, dict[float, dict[tuple[str, str], dict[int, list[float]]]]]:
-    """``perturbation -> level -> (task, method) -> seed -> episode returns`` of robustness rows."""
-    returns: dict[str, dict[float, dict[tuple[str, str], dict[int, list[float]]]]] = defaultdict(
+def robustness_cells(rows: Iterable[Mapping[str, str]]) -> SweepCells:
+    """``perturbation -> level -> (task, method) -> seed -> episode returns`` of ``robustness*.csv`` rows."""
+    returns: SweepCells = defaultdict(
         lambda: defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
     )
     for row in rows:

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import csv
 import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -46,6 +45,7 @@ from torchrl_mtc.analysis.tables import (
 )
 from torchrl_mtc.envs import SWEEPS
 from torchrl_mtc.evaluation import read_video_frames
+from torchrl_mtc.evaluation.evaluate import write_csv
 
 __all__ = [
     "FRAME_STEPS",
@@ -55,7 +55,6 @@ __all__ = [
     "write_comparison",
     "write_compressibility",
     "write_confirmation",
-    "write_csv",
     "write_dual",
     "write_episodes",
     "write_learning_curves",
@@ -68,14 +67,6 @@ __all__ = [
 
 #: Time steps of each run's episode.mp4 shown side by side (3.5 s of walker, at 40 steps a second).
 FRAME_STEPS = (0, 20, 40, 60, 80, 100, 120, 140)
-
-
-def write_csv(path: Path, rows: Sequence[Mapping], columns: Sequence[str]) -> None:
-    """``rows`` under the header ``columns``."""
-    with path.open("w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=list(columns))
-        writer.writeheader()
-        writer.writerows(rows)
 
 
 def _slug(task: str) -> str:
