@@ -10,7 +10,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.envs import Transform
 
-from torchrl_mtc.modules._layers import check_positive_int
+from torchrl_mtc._validation import check_positive_int
 
 
 def shift_images(images: torch.Tensor, shifts: torch.Tensor) -> torch.Tensor:

@@ -11,11 +11,9 @@ from tensordict.utils import NestedKey
 from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.data.replay_buffers.storages import Storage
 
+from torchrl_mtc._slices import MASK_KEY, TRAJECTORY_KEY
+from torchrl_mtc._validation import check_positive_int
 from torchrl_mtc.data.safe_dump import load_state, save_state
-from torchrl_mtc.modules._layers import check_positive_int
-
-TRAJECTORY_KEY: NestedKey = ("collector", "traj_ids")
-MASK_KEY: NestedKey = ("collector", "mask")
 
 
 class HistorySliceSampler(Sampler):

@@ -27,14 +27,14 @@ from tensordict import MemoryMappedTensor, TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.envs import Transform
 
+from torchrl_mtc._slices import TRAJECTORY_KEY
+from torchrl_mtc._validation import check_positive_int
 from torchrl_mtc.data.replay import (
-    TRAJECTORY_KEY,
     HistoryReplayBuffer,
     _history_slice_length,
     batch_mover,
     make_slice_replay_buffer,
 )
-from torchrl_mtc.modules._layers import check_positive_int
 
 
 class FramePool(Transform):

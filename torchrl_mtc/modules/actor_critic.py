@@ -12,13 +12,8 @@ from torch import nn
 from torchrl.data import TensorSpec
 from torchrl.modules import ProbabilisticActor, TanhNormal, ValueOperator
 
-from torchrl_mtc.modules._layers import (
-    LOG_STD_MAX,
-    LOG_STD_MIN,
-    bounded_log_std,
-    check_positive_int,
-    mlp,
-)
+from torchrl_mtc._validation import check_positive_int
+from torchrl_mtc.modules._layers import LOG_STD_MAX, LOG_STD_MIN, bounded_log_std, mlp
 from torchrl_mtc.modules.encoder import DetachedTrunk, GaussianEncoder
 from torchrl_mtc.modules.history import LATENT_HISTORY_KEY, HistoryEncoder
 from torchrl_mtc.modules.predictors import ActionPredictor, LatentDynamicsPredictor

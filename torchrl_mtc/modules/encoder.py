@@ -12,11 +12,11 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.envs.utils import ExplorationType, exploration_type
 
+from torchrl_mtc._validation import check_positive_int
 from torchrl_mtc.modules._layers import (
     LOG_STD_MAX,
     LOG_STD_MIN,
     check_log_std_bounds,
-    check_positive_int,
     clamped_log_std,
     mlp,
 )

@@ -23,7 +23,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.envs import CatFrames, EnvBase
 
-from torchrl_mtc.modules._layers import check_positive_int
+from torchrl_mtc._validation import check_positive_int
 from torchrl_mtc.modules.encoder import GaussianEncoder
 
 #: The policy's input in MTC's history actor: the H latents concatenated, ``[H * dz]``.

@@ -27,7 +27,8 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.modules import ValueOperator
 
-from torchrl_mtc.modules._layers import check_positive_int, check_positive_ints, mlp
+from torchrl_mtc._validation import check_positive_int, check_positive_ints
+from torchrl_mtc.modules._layers import mlp
 
 
 def conv_output_size(image_size: int, num_layers: int) -> int:

@@ -19,12 +19,12 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import nn
 
+from torchrl_mtc._validation import check_positive_int
 from torchrl_mtc.cpu_capabilities import cpu_lstm_supports_bf16
 from torchrl_mtc.modules._layers import (
     LOG_STD_MAX,
     LOG_STD_MIN,
     check_log_std_bounds,
-    check_positive_int,
     clamped_log_std,
     mlp,
 )

@@ -24,7 +24,8 @@ from torchrl.data import TensorSpec
 from torchrl.envs.utils import ExplorationType
 from torchrl.modules import ProbabilisticActor, ValueOperator
 
-from torchrl_mtc.modules._layers import check_positive_int, mlp
+from torchrl_mtc._validation import check_positive_int
+from torchrl_mtc.modules._layers import mlp
 from torchrl_mtc.modules.actor_critic import (
     action_bounds,
     make_actor,

@@ -25,7 +25,7 @@ from torchrl.data import TensorSpec
 from torchrl.envs import EnvBase
 from torchrl.modules import ProbabilisticActor, ValueOperator
 
-from torchrl_mtc.modules._layers import check_positive_int
+from torchrl_mtc._validation import check_positive_int
 from torchrl_mtc.modules.actor_critic import (
     MTCNetworks,
     latent_policy,

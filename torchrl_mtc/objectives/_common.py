@@ -17,7 +17,7 @@ from torchrl.objectives import LossModule
 from torchrl.objectives.utils import ValueEstimators, _reduce, _vmap_func
 from torchrl.objectives.value import TD0Estimator, ValueEstimatorBase
 
-from torchrl_mtc.data.replay import check_slice_rows
+from torchrl_mtc._slices import MASK_KEY, TRAJECTORY_KEY, check_slice_rows
 
 
 class AbstractLossMeta(type(LossModule), abc.ABCMeta):
@@ -73,7 +73,7 @@ class PolicySamples:
 
 
 def trained_steps(
-    slices: TensorDictBase, trained_positions: int = 1, mask_key: NestedKey = ("collector", "mask")
+    slices: TensorDictBase, trained_positions: int = 1, mask_key: NestedKey = MASK_KEY
 ) -> tuple[Tensor, Tensor | None]:
     """The steps t each ``[B, T]`` slice trains, ``[B, K]``, and which of them are real.
 
@@ -133,8 +133,8 @@ class SliceLossKeys(OneStepLossKeys):
             ``("collector", "traj_ids")``.
     """
 
-    mask: NestedKey = ("collector", "mask")
-    traj_ids: NestedKey = ("collector", "traj_ids")
+    mask: NestedKey = MASK_KEY
+    traj_ids: NestedKey = TRAJECTORY_KEY
 
 
 def next_key(key: NestedKey) -> NestedKey:

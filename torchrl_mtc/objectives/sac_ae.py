@@ -28,7 +28,7 @@ from torch import Tensor, nn
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import SACLoss, SoftUpdate
 
-from torchrl_mtc.modules._layers import check_positive_ints
+from torchrl_mtc._validation import check_positive_ints
 from torchrl_mtc.modules.pixels import SACAEConvTrunk, conv_output_size
 from torchrl_mtc.objectives._common import AbstractLossMeta
 

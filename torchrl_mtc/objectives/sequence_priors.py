@@ -37,12 +37,8 @@ from torchrl.objectives.utils import (
     distance_loss,
 )
 
-from torchrl_mtc.modules._layers import (
-    check_positive_int,
-    check_positive_ints,
-    clamped_log_std,
-    mlp,
-)
+from torchrl_mtc._validation import check_positive_int, check_positive_ints
+from torchrl_mtc.modules._layers import clamped_log_std, mlp
 from torchrl_mtc.objectives._common import (
     AbstractLossMeta,
     PolicySamples,

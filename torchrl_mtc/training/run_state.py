@@ -31,6 +31,7 @@ from tensordict import TensorDictBase
 from torchrl.data import ReplayBuffer
 from torchrl.objectives import LossModule
 
+from torchrl_mtc.data import TRAJECTORY_KEY
 from torchrl_mtc.training.checkpoint import (
     CHECKPOINT_PATTERN,
     CheckpointManager,
@@ -113,9 +114,8 @@ class Progress:
     def label_trajectories(self, batch: TensorDictBase) -> TensorDictBase:
         """Flattens a collector batch and offsets its trajectory ids past every earlier session's."""
         batch = batch.reshape(-1)
-        key = ("collector", "traj_ids")
-        batch.set(key, batch.get(key) + self.traj_offset)
-        self.last_traj_id = max(self.last_traj_id, int(batch.get(key).max()))
+        batch.set(TRAJECTORY_KEY, batch.get(TRAJECTORY_KEY) + self.traj_offset)
+        self.last_traj_id = max(self.last_traj_id, int(batch.get(TRAJECTORY_KEY).max()))
         return batch
 
     def record_episodes(self, batch: TensorDictBase) -> None:
