@@ -3,7 +3,6 @@ import re
 
 import pytest
 import torch
-from torch import nn
 from torchrl.data import Bounded
 from torchrl.modules import ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate
@@ -655,23 +654,13 @@ def test_every_output_key_agrees_across_predictor_passes_and_reductions(trained_
             assert torch.equal(out["q_target_std"], reference["q_target"].std())
 
 
-def test_state_dict_names_the_tc_multiplier_log_tc_alpha_and_loads_legacy_log_alpha():
+def test_state_dict_names_the_tc_multiplier_log_tc_alpha():
     loss = small_loss(alpha_init=0.2)
     state = loss.state_dict()
     assert "log_tc_alpha" in state and "log_alpha" not in state
-    legacy = {
-        ("log_alpha" if key == "log_tc_alpha" else key): value for key, value in state.items()
-    }
-
     restored = small_loss(small_networks(seed=99), alpha_init=0.7)
-    restored.load_state_dict(legacy)
+    restored.load_state_dict(state)
     assert torch.equal(restored.log_tc_alpha, loss.log_tc_alpha)
-    _assert_same_outputs(loss, restored, slice_batch(seed=5))
-
-    # the same inside a larger module, whose keys carry a prefix
-    parent = nn.ModuleDict({"loss": small_loss(alpha_init=0.7)})
-    parent.load_state_dict({f"loss.{key}": value for key, value in legacy.items()})
-    assert torch.equal(parent["loss"].log_tc_alpha, loss.log_tc_alpha)
 
 
 def test_set_keys_accepts_nested_keys():

@@ -12,7 +12,7 @@ from torchrl.objectives.value import TD0Estimator, TDLambdaEstimator
 
 from tests._factories import OBS_DIM, action_spec, slice_batch, small_loss, small_networks
 from tests.golden import GOLDEN_PATH, build_case
-from torchrl_mtc.modules import GaussianEncoder, make_mtc_networks
+from torchrl_mtc.modules import make_mtc_networks
 from torchrl_mtc.objectives import make_loss
 
 GOLDEN = torch.load(GOLDEN_PATH, weights_only=True)
@@ -139,12 +139,6 @@ def test_the_actors_action_bounds_move_with_it():
     bounds = actor.module[-1].distribution_kwargs
     assert bounds["low"].dtype == bounds["high"].dtype == torch.float64
     assert not any("low" in key or "high" in key for key in actor.state_dict())
-
-
-def test_the_encoders_in_key_is_deprecated_for_in_keys():
-    with pytest.warns(DeprecationWarning, match="in_keys"):
-        encoder = GaussianEncoder(4, 2, (8,), in_key="obs")
-    assert encoder.in_keys == GaussianEncoder(4, 2, (8,), in_keys=["obs"]).in_keys == ["obs"]
 
 
 def test_networks_and_loss_with_a_renamed_action_key():

@@ -12,11 +12,8 @@ padding never enters a history. See ``docs/replay.md``.
 
 from __future__ import annotations
 
-import functools
-import warnings
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -29,8 +26,6 @@ from torchrl_mtc._slices import MASK_KEY, SLICE_LAYOUTS, TRAJECTORY_KEY, check_s
 from torchrl_mtc._validation import check_positive_int
 from torchrl_mtc.data.history_sampler import HistorySliceSampler
 from torchrl_mtc.data.safe_dump import DumpFormatError, load_state, save_state
-
-_R = TypeVar("_R")
 
 
 class HistoryReplayBuffer(TensorDictReplayBuffer):
@@ -201,60 +196,6 @@ def _history_slice_length(history_length: int, trained_positions: int = 1) -> in
     return history_length + trained_positions - 1
 
 
-def _former_slice_arguments(*former: str) -> Callable[[Callable[..., _R]], Callable[..., _R]]:
-    """Lets a function whose second parameter is now ``slice_length`` take its ``former`` ones.
-
-    Until the next release ``history_length=H`` (and ``trained_positions=K``, which lengthened the
-    slices) keep their former meaning, ``slice_length = H + K - 1``, with a
-    ``DeprecationWarning``; a call that passes ``slice_length`` as well raises ``TypeError``.
-    """
-
-    def decorate(function: Callable[..., _R]) -> Callable[..., _R]:
-        name = function.__name__
-
-        @functools.wraps(function)
-        def wrapper(*args: Any, **kwargs: Any) -> _R:
-            passed = {key: kwargs.pop(key) for key in former if key in kwargs}
-            if not passed:
-                return function(*args, **kwargs)
-            positional = len(args) > 1
-            if "slice_length" in kwargs or (positional and "history_length" in passed):
-                raise TypeError(
-                    f"{name}() got slice_length and {' and '.join(passed)}, its former "
-                    f"argument{'s' if len(passed) > 1 else ''}; pass slice_length alone, the "
-                    "number of steps of a slice (history_length + trained_positions - 1 for "
-                    "MTCLoss)."
-                )
-            history_length = args[1] if positional else passed.get("history_length")
-            if history_length is None:
-                return function(*args, **kwargs)  # raises for the missing slice_length
-            trained_positions = passed.get("trained_positions", 1)
-            slice_length = _history_slice_length(history_length, trained_positions)
-            formula = (
-                f" (history_length + trained_positions - 1 = {history_length} + "
-                f"{trained_positions} - 1)"
-                if "trained_positions" in passed
-                else ""
-            )
-            warnings.warn(
-                f"{name}'s {' and '.join(passed)} {'are' if len(passed) > 1 else 'is'} "
-                f"deprecated and will be removed in the next release; pass "
-                f"slice_length={slice_length} instead, the number of steps of a slice{formula}.",
-                DeprecationWarning,
-                stacklevel=2,
-            )
-            if positional:
-                args = (args[0], slice_length, *args[2:])
-            else:
-                kwargs["slice_length"] = slice_length
-            return function(*args, **kwargs)
-
-        return wrapper
-
-    return decorate
-
-
-@_former_slice_arguments("history_length", "trained_positions")
 def make_slice_replay_buffer(
     capacity: int,
     slice_length: int,
@@ -294,9 +235,6 @@ def make_slice_replay_buffer(
             ``device``.
         prefetch: number of batches prepared in background threads.
 
-    The former ``history_length=H`` (and ``trained_positions=K``), for ``slice_length=H + K - 1``,
-    work until the next release, with a ``DeprecationWarning``.
-
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
@@ -332,7 +270,6 @@ def make_slice_replay_buffer(
     )
 
 
-@_former_slice_arguments("history_length")
 def as_slices(
     batch: TensorDictBase,
     slice_length: int,
@@ -359,9 +296,6 @@ def as_slices(
             ``("next", "done")`` at the last step of every slice, so this also catches two
             slices of one trajectory in a row. ``None`` checks trajectory ids only. Defaults to
             ``("next", "done")``.
-
-    The former name of ``slice_length``, ``history_length``, works until the next release, with a
-    ``DeprecationWarning``.
 
     Examples:
         >>> import torch

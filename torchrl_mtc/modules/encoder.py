@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
 
 import torch
@@ -66,7 +65,7 @@ class GaussianEncoder(TensorDictModuleBase):
         latent_dim: dz.
         hidden: hidden layer sizes of the MLP.
         in_keys: the observation key, as a one-element list (as the predictors take theirs).
-            ``in_key=key`` is its deprecated spelling. out_keys: keys for (loc, scale, sample).
+        out_keys: keys for (loc, scale, sample).
         trunk: optional module applied to the observation before the MLP.
 
     Examples:
@@ -87,7 +86,6 @@ class GaussianEncoder(TensorDictModuleBase):
         hidden: Sequence[int] = (256, 256),
         *,
         in_keys: Sequence[NestedKey] = ("observation",),
-        in_key: NestedKey | None = None,
         out_keys: Sequence[NestedKey] = ("z_loc", "z_scale", "z"),
         trunk: nn.Module | None = None,
         log_std_min: float = LOG_STD_MIN,
@@ -98,10 +96,6 @@ class GaussianEncoder(TensorDictModuleBase):
         check_positive_int("in_features", in_features)
         check_positive_int("latent_dim", latent_dim)
         check_log_std_bounds(log_std_min, log_std_max)
-        if in_key is not None:
-            message = "GaussianEncoder(in_key=...) is deprecated: pass in_keys=[key], the predictors' spelling."
-            warnings.warn(message, DeprecationWarning, stacklevel=2)
-            in_keys = [in_key]
         if len(in_keys) != 1:
             raise ValueError(f"in_keys must name the one observation the encoder reads, got {list(in_keys)}.")
         if len(out_keys) != 3:

@@ -13,9 +13,6 @@ from torchrl_mtc.objectives.presets import (
     preset_networks,
     preset_value,
 )
-from torchrl_mtc.objectives.presets import (
-    __getattr__ as __getattr__,  # the former groups of presets, deprecated
-)
 from torchrl_mtc.objectives.rpc import RPCLoss
 from torchrl_mtc.objectives.sac_ae import (
     AuxiliaryPixelSACLoss,

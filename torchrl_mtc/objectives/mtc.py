@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import torch
 from tensordict import TensorDictBase, TensorDictParams
@@ -14,6 +13,7 @@ from torchrl.data import TensorSpec
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives.utils import distance_loss
 
+from torchrl_mtc._compat import keep_discount_of_older_loss_state
 from torchrl_mtc.modules.encoder import GaussianEncoder
 from torchrl_mtc.modules.predictors import ActionPredictor, LatentDynamicsPredictor
 from torchrl_mtc.objectives._common import (
@@ -240,18 +240,7 @@ class MTCLoss(SliceLoss):
         entropy = resolve_target_entropy(target_entropy, action_spec, self.policy, self.tensor_keys.action)
         self.register_buffer("target_entropy", torch.tensor(entropy, device=device))
         self.make_value_estimator(gamma=gamma)
-
-    def _load_from_state_dict(
-        self, state_dict: dict[str, Any], prefix: str, *args: Any, **kwargs: Any
-    ) -> None:
-        # The total-correlation multiplier was saved as "log_alpha" before it was renamed.
-        legacy_key, key = prefix + "log_alpha", prefix + "log_tc_alpha"
-        if legacy_key in state_dict and key not in state_dict:
-            state_dict[key] = state_dict.pop(legacy_key)
-        # A state saved before the discount lived in the estimator trained with the one the
-        # loss was built with: keep it.
-        state_dict.setdefault(prefix + "_value_estimator.gamma", self.value_estimator.gamma.clone())
-        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+        self.register_load_state_dict_pre_hook(keep_discount_of_older_loss_state)
 
     # ------------------------------------------------------------------ keys
     _reads_done = False

@@ -4,7 +4,6 @@ networks it trains, the loss arguments it fixes and those it accepts."""
 from __future__ import annotations
 
 import inspect
-import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -345,27 +344,3 @@ def _shared_trunk_parameters(actor: nn.Module) -> list[nn.Parameter]:
     """The parameters of every trunk the actor reads detached (:class:`DetachedTrunk`)."""
     trunks = {id(m.trunk): m.trunk for m in actor.modules() if isinstance(m, DetachedTrunk)}
     return [p for trunk in trunks.values() for p in trunk.parameters()]
-
-
-# The groups of presets of the former API, kept for one release: the rows say the same.
-_FORMER_GROUPS: dict[str, Callable[[Preset], bool]] = {
-    "SAC_PRESETS": lambda row: row.build is _sac_loss,
-    "SEQUENCE_PRIOR_PRESETS": lambda row: row.build in (_lz_sac_loss, _spac_loss),
-    "PIXEL_AUXILIARY_PRESETS": lambda row: row.observation == "pixels",
-    "RPC_ORIG_PRESETS": lambda row: row.architecture == "rpc",
-    "UNREGULARISED_PRESETS": lambda row: not row.regularised,
-    "HISTORY_POLICY_PRESETS": lambda row: row.history_policy,
-    "LEARNED_ALPHA_PRESETS": lambda row: row.learned_alpha,
-}
-
-
-def __getattr__(name: str) -> tuple[str, ...]:
-    if name not in _FORMER_GROUPS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    warnings.warn(
-        f"{name} is deprecated and will be removed in the next release; read the rows of PRESETS "
-        "(regularised, history_policy, learned_alpha, observation, architecture).",
-        DeprecationWarning,
-        stacklevel=2,
-    )
-    return tuple(key for key, row in PRESETS.items() if _FORMER_GROUPS[name](row))
