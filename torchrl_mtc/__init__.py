@@ -1,5 +1,6 @@
 """torchrl-mtc: Maximum Total Correlation reinforcement learning (You et al., ICML 2025) for TorchRL."""
 
+from torchrl_mtc._version import __version__ as __version__
 from torchrl_mtc.data import as_slices, make_slice_replay_buffer, unread_policy_entries
 from torchrl_mtc.modules import (
     ActionPredictor,
@@ -9,8 +10,6 @@ from torchrl_mtc.modules import (
     make_mtc_networks,
 )
 from torchrl_mtc.objectives import MTCLoss, loss_parameter_groups, make_loss
-
-__version__ = "0.1.0"
 
 __all__ = [
     "ActionPredictor",

@@ -18,7 +18,7 @@ from typing import Any
 import torch
 import yaml
 
-import torchrl_mtc
+from torchrl_mtc._version import __version__
 from torchrl_mtc.cpu_capabilities import cpu_has_native_bf16, cpu_lstm_supports_bf16
 
 PROVENANCE_FILE = "provenance.yaml"
@@ -31,8 +31,8 @@ def code_version() -> dict[str, Any]:
     ``commit`` and ``dirty`` (tracked files changed since it) come from git when the package is
     imported from a git checkout, and are ``None`` otherwise (an installed wheel).
     """
-    version: dict[str, Any] = {"version": torchrl_mtc.__version__, "commit": None, "dirty": None}
-    source = Path(torchrl_mtc.__file__).resolve().parents[1]
+    version: dict[str, Any] = {"version": __version__, "commit": None, "dirty": None}
+    source = Path(__file__).resolve().parents[2]
 
     def git(*args: str) -> str:
         return subprocess.run(
