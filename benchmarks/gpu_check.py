@@ -5,7 +5,8 @@
 
 Where an import is missing it first installs ``.gpu_bundle/`` (``prepare_gpu_bundle.py`` builds
 it) with ``pip install --no-index --no-deps --target`` into a folder outside the tree and starts
-again with that folder on ``PYTHONPATH``. Then, within ``--budget-s`` (6 minutes), it runs
+again with that folder on ``PYTHONPATH``, and this checkout too where ``torchrl_mtc`` is not
+installed from it. Then, within ``--budget-s`` (6 minutes), it runs
 
 1. a preflight: Python, torch, CUDA, the packages' versions, ``nvidia-smi``, and ``MUJOCO_GL``
    (``egl`` where libEGL loads, else ``disable``: nothing here renders);
@@ -77,26 +78,36 @@ MODE_FLAGS = {"eager": [], "compile": ["compile=true"], "cudagraphs": ["cudagrap
 
 
 def ensure_packages() -> None:
-    """Installs ``.gpu_bundle/`` and starts this script again if a needed module is missing."""
+    """Starts this script again where an import is missing: with ``.gpu_bundle/`` installed, and
+    with this checkout on ``PYTHONPATH`` where ``torchrl_mtc`` does not import from it (the
+    recipe and test processes it starts inherit both)."""
     missing = [name for name in NEEDED_MODULES if importlib.util.find_spec(name) is None]
-    if not missing:
-        return
-    wheels = sorted(BUNDLE.glob("*.whl"))
-    if os.environ.get(_INSTALLED_FLAG) or not wheels:
-        sys.exit(
-            f"gpu_check: missing {', '.join(missing)}; run benchmarks/prepare_gpu_bundle.py on a machine "
-            f"with pip first and bring {BUNDLE.relative_to(ROOT)}/ along ({len(wheels)} wheels there now)."
+    paths, flags = [], {}
+    if missing:
+        wheels = sorted(BUNDLE.glob("*.whl"))
+        if os.environ.get(_INSTALLED_FLAG) or not wheels:
+            sys.exit(
+                f"gpu_check: missing {', '.join(missing)}; run benchmarks/prepare_gpu_bundle.py on a machine "
+                f"with pip first and bring {BUNDLE.relative_to(ROOT)}/ along ({len(wheels)} wheels there now)."
+            )
+        site = Path(tempfile.gettempdir()) / "gpu_check_site"
+        shutil.rmtree(site, ignore_errors=True)
+        print(f"gpu_check: installing {len(wheels)} wheels from {BUNDLE.relative_to(ROOT)}/ into {site}", flush=True)
+        subprocess.run(
+            [sys.executable, "-m", "pip", "install", "-q", "--no-index", "--no-deps", "--no-compile",
+             "--no-cache-dir", "--disable-pip-version-check", "--target", str(site), *map(str, wheels)],
+            check=True,
         )
-    site = Path(tempfile.gettempdir()) / "gpu_check_site"
-    shutil.rmtree(site, ignore_errors=True)
-    print(f"gpu_check: installing {len(wheels)} wheels from {BUNDLE.relative_to(ROOT)}/ into {site}", flush=True)
-    subprocess.run(
-        [sys.executable, "-m", "pip", "install", "-q", "--no-index", "--no-deps", "--no-compile",
-         "--no-cache-dir", "--disable-pip-version-check", "--target", str(site), *map(str, wheels)],
-        check=True,
-    )
-    path = os.pathsep.join(filter(None, [str(site), os.environ.get("PYTHONPATH")]))
-    os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, "PYTHONPATH": path, _INSTALLED_FLAG: str(site)})
+        paths.append(str(site))
+        flags[_INSTALLED_FLAG] = str(site)
+    package = importlib.util.find_spec("torchrl_mtc")
+    if package is None or package.origin is None or Path(package.origin).resolve().parent != ROOT / "torchrl_mtc":
+        if str(ROOT) in os.environ.get("PYTHONPATH", "").split(os.pathsep):
+            sys.exit(f"gpu_check: torchrl_mtc does not import from {ROOT} with it on PYTHONPATH.")
+        paths.append(str(ROOT))
+    if paths:
+        path = os.pathsep.join(filter(None, [*paths, os.environ.get("PYTHONPATH")]))
+        os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, **flags, "PYTHONPATH": path})
 
 
 def gl_setting() -> tuple[str, str]:
@@ -430,9 +441,6 @@ def parse_args() -> argparse.Namespace:
 def main() -> None:
     args = parse_args()
     ensure_packages()
-    # torchrl_mtc from this checkout, here and in the recipe and test processes
-    sys.path.insert(0, str(ROOT))
-    os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
     import torch
 
     if args.row:  # one timing row, in its own process

@@ -16,6 +16,7 @@ update (gamma read with ``float``, boolean indexing, TanhNormal's CPU bounds); 6
 
 from __future__ import annotations
 
+import importlib.util
 import sys
 import traceback
 from collections import Counter
@@ -289,11 +290,9 @@ def test_loss_stats_gives_the_values_item_gives():
 
 
 def test_fix3_gpu_check_builds_its_update_on_the_device_it_is_given():
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        import gpu_check
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
+    spec = importlib.util.spec_from_file_location("gpu_check", ROOT / "benchmarks" / "gpu_check.py")
+    gpu_check = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gpu_check)
     with DeviceAudit():  # TorchRL reads the parameters when it builds the loss's targets
         step, batch = gpu_check.update_step("MTC K=1 fp32", 16, "eager", DEVICE)
     assert {param.device for param in step.loss.parameters()} == {DEVICE}
