@@ -1,10 +1,10 @@
 """The shims of ``torchrl_mtc/_compat.py``: what each lets load, and that none outlives its release."""
 
+import re
 from pathlib import Path
 
 import pytest
 import torch
-from packaging.version import Version
 from torch import nn
 
 import torchrl_mtc
@@ -32,6 +32,7 @@ def test_a_loss_state_saved_without_the_estimators_discount_keeps_the_built_one(
 
 
 def test_no_shim_outlives_its_release():
-    assert Version(torchrl_mtc.__version__) < Version("0.2.0"), (
+    release = tuple(int(number) for number in re.findall(r"\d+", torchrl_mtc.__version__)[:3])
+    assert release < (0, 2, 0), (
         "torchrl_mtc/_compat.py: keep_discount_of_older_loss_state is removed in 0.2.0"
     )
