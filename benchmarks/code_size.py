@@ -3,6 +3,7 @@ every function longer than ``--max-lines`` lines (its whole ``def``, docstring i
 
     python benchmarks/code_size.py                      # torchrl_mtc/ and recipes/
     python benchmarks/code_size.py torchrl_mtc --max-lines 60
+    python benchmarks/code_size.py recipes/mtc_sac.py recipes/run_config.py   # files, each listed
 """
 
 from __future__ import annotations
@@ -46,16 +47,19 @@ def measure(path: Path, max_lines: int) -> tuple[int, list[tuple[int, str]]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("folders", nargs="*", default=["torchrl_mtc", "recipes"])
+    parser.add_argument("paths", nargs="*", default=["torchrl_mtc", "recipes"], help="folders or files")
     parser.add_argument("--max-lines", type=int, default=80)
     args = parser.parse_args()
     total, long = 0, []
-    for folder in args.folders:
-        for path in sorted((ROOT / folder).rglob("*.py")):
+    for name in args.paths:
+        given = ROOT / name
+        for path in [given] if given.is_file() else sorted(given.rglob("*.py")):
             lines, functions = measure(path, args.max_lines)
+            if given.is_file():
+                print(f"{lines:6d}  {name}")
             total += lines
             long += functions
-    print(f"code lines in {', '.join(args.folders)}: {total}")
+    print(f"code lines in {', '.join(args.paths)}: {total}")
     print(f"functions over {args.max_lines} lines: {len(long)}")
     for lines, where in sorted(long, reverse=True):
         print(f"  {lines:4d}  {where}")

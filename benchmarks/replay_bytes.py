@@ -12,20 +12,22 @@ actor and prints each collected entry with its bytes per transition and whether 
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import torch
 from hydra import compose, initialize_config_dir
 
+from torchrl_mtc.data import unread_policy_entries
+from torchrl_mtc.recipes.mtc_sac_utils import (
+    make_loss_module,
+    make_network_spec,
+    make_replay,
+    make_task_env,
+)
+from torchrl_mtc.recipes.run_config import register_resolvers
+from torchrl_mtc.training import make_collector
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "recipes"))
-
-import run_config  # noqa: E402, F401  (registers the configs' resolvers)
-from mtc_sac_utils import make_loss_module, make_network_spec, make_replay, make_task_env  # noqa: E402
-
-from torchrl_mtc.data import unread_policy_entries  # noqa: E402
-from torchrl_mtc.training import make_collector  # noqa: E402
 
 CAMPAIGN = ["env=dmc/walker_stand", "algo=mtc_fast_dual", "algo.trained_positions=8", "network=small"]
 
@@ -36,6 +38,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=1000)
     args = parser.parse_args()
     torch.set_num_threads(1)
+    register_resolvers()
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
         cfg = compose("config", overrides=args.overrides or CAMPAIGN)
 

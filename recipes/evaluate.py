@@ -20,7 +20,11 @@ import sys
 from pathlib import Path
 
 import hydra
-from evaluate_utils import (
+from omegaconf import DictConfig
+from tqdm import tqdm
+
+from torchrl_mtc.evaluation import evaluate_policy
+from torchrl_mtc.recipes.evaluate_utils import (
     check_observation,
     check_settings,
     load_policy_to_evaluate,
@@ -28,11 +32,7 @@ from evaluate_utils import (
     resolve_sweeps,
     sweep_names,
 )
-from omegaconf import DictConfig
-from run_config import check_group_choices, config_errors
-from tqdm import tqdm
-
-from torchrl_mtc.evaluation import evaluate_policy
+from torchrl_mtc.recipes.run_config import check_group_choices, config_errors
 
 
 @hydra.main(config_path="../configs", config_name="evaluate", version_base="1.3")

@@ -3,7 +3,6 @@ training recipe builds it (``tests/fixtures/write_golden_losses.py`` records the
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import torch
@@ -13,20 +12,19 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.objectives import LossModule
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "recipes"))
-
-import run_config  # noqa: E402, F401  (registers the configs' resolvers)
-from mtc_sac_utils import (  # noqa: E402
+from torchrl_mtc.data import unread_policy_entries
+from torchrl_mtc.recipes.mtc_sac_utils import (
     make_loss_module,
     make_network_spec,
     make_replay,
     make_task_env,
     seed_everything,
 )
+from torchrl_mtc.recipes.run_config import register_resolvers
+from torchrl_mtc.training import make_collector
 
-from torchrl_mtc.data import unread_policy_entries  # noqa: E402
-from torchrl_mtc.training import make_collector  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
+register_resolvers()
 
 GOLDEN_PATH = Path(__file__).resolve().parent / "fixtures" / "golden_losses.pt"
 

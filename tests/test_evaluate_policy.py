@@ -23,13 +23,9 @@ from torchrl_mtc.envs import PAPER_SWEEPS, RWRL_SWEEPS, concatenated_observation
 from torchrl_mtc.evaluation import check_observation, evaluate_policy
 from torchrl_mtc.metrics import plot_robustness_curves
 from torchrl_mtc.modules.spec import NetworkSpec
+from torchrl_mtc.recipes.evaluate_utils import load_policy_to_evaluate, load_run
 from torchrl_mtc.training import load_policy, policy_payload, save_policy
 from torchrl_mtc.training.checkpoint import atomic_torch_save
-
-sys.path.insert(0, str(RECIPES))
-from evaluate_utils import load_policy_to_evaluate, load_run  # noqa: E402
-
-sys.path.remove(str(RECIPES))
 
 FINGER_ENTRIES = ["position", "velocity", "touch"]  # dm_control's order; CatTensors sorts them
 # a user's script: a plain TorchRL SAC actor (TorchRL's MLP, Tanh by default), fixed random weights

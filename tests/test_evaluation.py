@@ -23,12 +23,18 @@ from torchrl_mtc.evaluation import (
     robustness_sweep,
 )
 from torchrl_mtc.metrics import mean_confidence_interval
+from torchrl_mtc.recipes.evaluate_utils import (
+    check_observation,
+    check_settings,
+    load_run,
+    make_env_fn,
+    sweep_names,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 RECIPES = ROOT / "recipes"
 sys.path.insert(0, str(RECIPES))
 from aggregate import aggregate, write_comparison  # noqa: E402
-from evaluate_utils import check_observation, check_settings, load_run, make_env_fn, sweep_names  # noqa: E402
 
 sys.path.remove(str(RECIPES))
 TINY = [

@@ -1,6 +1,5 @@
 """Every task under ``configs/env/`` builds its env from its composed config and steps it."""
 
-import sys
 from pathlib import Path
 
 import pytest
@@ -9,12 +8,9 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from torchrl_mtc.envs import env_suite, make_env
+from torchrl_mtc.recipes.run_config import available_options
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "recipes"))
-from run_config import available_options  # noqa: E402
-
-sys.path.remove(str(ROOT / "recipes"))
 
 TASKS = available_options("env", ROOT / "configs")
 

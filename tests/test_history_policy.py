@@ -27,13 +27,11 @@ from torchrl_mtc.modules import (
 )
 from torchrl_mtc.modules.history import window_latents
 from torchrl_mtc.objectives import MTCLoss, make_loss
+from torchrl_mtc.recipes.run_config import register_resolvers, validate_config
 from torchrl_mtc.training import load_policy, make_collector, network_spec, policy_payload
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "recipes"))
-from run_config import validate_config  # noqa: E402
-
-sys.path.remove(str(ROOT / "recipes"))
+register_resolvers()
 
 OBS_DIM = 9  # finger spin
 SIZES = {"latent_dim": 6, "encoder_hidden": (16,), "actor_hidden": (16,), "critic_hidden": (16,),

@@ -16,13 +16,13 @@ from tensordict import TensorDict
 
 import torchrl_mtc
 from tests._factories import TINY_RECIPE_OVERRIDES
+from torchrl_mtc.recipes.run_config import resolve_precision
 from torchrl_mtc.training import cpu_lstm_supports_bf16, load_policy, safe_load
 from torchrl_mtc.training.provenance import read_provenance
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
 from aggregate import find_runs  # noqa: E402
-from run_config import resolve_precision  # noqa: E402
 
 sys.path.remove(str(ROOT / "recipes"))
 RECIPE = ROOT / "recipes" / "mtc_sac.py"

@@ -1,7 +1,6 @@
 """The recipe's config checks: every bad value is refused by name before a run starts."""
 
 import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
@@ -10,16 +9,19 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from torchrl_mtc.objectives import loss_parameter_groups
+from torchrl_mtc.recipes import run_config
+from torchrl_mtc.recipes.mtc_sac_utils import make_loss_module, make_network_spec, make_task_env
+from torchrl_mtc.recipes.run_config import (
+    available_options,
+    check_group_choices,
+    register_resolvers,
+    validate_config,
+)
+from torchrl_mtc.recipes.run_folder import config_differences, resumed_config
 from torchrl_mtc.training import make_optimizers
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "recipes"))
-import run_config  # noqa: E402
-from mtc_sac_utils import make_loss_module, make_network_spec, make_task_env  # noqa: E402
-from run_config import available_options, check_group_choices, validate_config  # noqa: E402
-from run_folder import config_differences, resumed_config  # noqa: E402
-
-sys.path.remove(str(ROOT / "recipes"))
+register_resolvers()
 
 
 def _config(*overrides: str):

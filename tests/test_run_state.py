@@ -61,8 +61,7 @@ class _Run:
 
     def restore(self):
         return restore_checkpoint(self.checkpoints, loss=self.loss, optimizers=self.optimizers,
-                                  replay=self.replay, metrics=self.metrics,
-                                  check_config=lambda saved, path: None)
+                                  replay=self.replay, metrics=self.metrics)
 
 
 def _saved_run(folder, frames=(100, 200, 300)):

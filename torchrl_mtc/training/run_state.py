@@ -19,7 +19,7 @@ import os
 import shutil
 import time
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -234,12 +234,12 @@ def restore_checkpoint(
     optimizers: Mapping[str, torch.optim.Optimizer],
     replay: ReplayBuffer,
     metrics: MetricsCSV,
-    check_config: Callable[[str, Path], None],
 ) -> Progress:
     """Loads the newest readable checkpoint of a run (if any) into the given objects.
 
-    ``check_config(saved_config, path)`` raises when the checkpoint's config does not fit the
-    run's. Without a checkpoint the run starts afresh (and ``metrics.csv`` keeps its header only).
+    The caller has checked that the run's config is the one the checkpoints were trained with
+    (the recipe compares it with the run folder's ``config.yaml``). Without a checkpoint the run
+    starts afresh (and ``metrics.csv`` keeps its header only).
     """
     if checkpoints.directory.is_dir():
         for leftover in checkpoints.directory.glob(".*.tmp"):
@@ -252,7 +252,6 @@ def restore_checkpoint(
     path, state = found
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path} is not a torchrl-mtc training checkpoint.")
-    check_config(state["config"], path)
     loss.load_state_dict(state["loss"])
     for key, optimizer in optimizers.items():
         load_optimizer_state(optimizer, state["optimizers"][key])

@@ -52,7 +52,8 @@ class UpdateStep:
     """Computes the loss on a batch, backpropagates the sum of its ``loss_*`` keys and steps every optimizer.
 
     The target network moves every ``target_update_interval`` calls (``SoftUpdate``, outside
-    the compiled region: a Python counter decides). ``compile=True`` compiles the whole step,
+    the compiled region: a Python counter decides); with ``target_update=None`` the caller moves
+    it (``recipes/mtc_sac.py`` does, on the run's own update count). ``compile=True`` compiles the whole step,
     forward, backward and optimizer steps, with ``torch.compile(mode=compile_mode)``, as TorchRL's
     SOTA SAC recipe does, after swapping the loss's LSTMs for traceable ones
     (:func:`use_compilable_lstms`); ``cudagraphs=True`` (CUDA only) also captures it in a CUDA
@@ -91,7 +92,7 @@ class UpdateStep:
         self,
         loss: LossModule,
         optimizers: Mapping[str, torch.optim.Optimizer],
-        target_update: SoftUpdate,
+        target_update: SoftUpdate | None,
         target_update_interval: int = 1,
         *,
         compile: bool = False,
@@ -152,6 +153,6 @@ class UpdateStep:
     def __call__(self, batch: TensorDictBase) -> TensorDictBase:
         out = self._compiled_step(batch)
         self.calls += 1
-        if self.calls % self.target_update_interval == 0:
+        if self.target_update is not None and self.calls % self.target_update_interval == 0:
             self.target_update.step()
         return out

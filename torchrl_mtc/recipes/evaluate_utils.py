@@ -22,13 +22,6 @@ from torchrl_mtc.modules.spec import NetworkSpec
 from torchrl_mtc.training import CheckpointManager, actor_from_payload, load_policy, network_spec
 from torchrl_mtc.training.policy_file import policy_metadata, recorded_observation_keys
 
-# Launchers such as submitit run each job in a fresh interpreter that unpickles it and imports
-# the recipes' helper modules; it inherits this environment, so their folder goes on its path.
-os.environ["PYTHONPATH"] = os.pathsep.join(
-    path for path in (str(Path(__file__).resolve().parent), os.environ.get("PYTHONPATH")) if path
-)
-
-
 ALL_SWEEPS = "all"
 
 

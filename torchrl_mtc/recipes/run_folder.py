@@ -18,8 +18,8 @@ from typing import Any
 
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
-from run_config import resolve_device, resolve_precision, validate_config
 
+from torchrl_mtc.recipes.run_config import resolve_device, resolve_precision, validate_config
 from torchrl_mtc.training import RunLock
 from torchrl_mtc.training.provenance import append_provenance, provenance_record
 
@@ -31,8 +31,6 @@ RESUMABLE_KEYS = (
     "resume", "device", "compile", "compile_mode", "cudagraphs", "precision", "threads", "logger",
     "collector.total_frames", "time_estimate_updates",
 )
-
-OmegaConf.register_new_resolver("run_dir", lambda resume, default: resume or default, replace=True)
 
 
 def _is_resumable(key: str) -> bool:

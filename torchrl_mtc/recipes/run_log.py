@@ -9,8 +9,9 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from run_config import CONFIG_ERROR_STATUS
 from tqdm import tqdm
+
+from torchrl_mtc.recipes.run_config import CONFIG_ERROR_STATUS
 
 LOG_FILE = "mtc_sac.log"
 log = logging.getLogger("mtc_sac")

@@ -1,9 +1,9 @@
-"""Builders of ``mtc_sac.py``: the config translated into envs, networks, loss, replay and logger."""
+"""Builders of ``mtc_sac.py``: the config translated into envs, networks, loss, target update,
+replay, logger and evaluation."""
 
 from __future__ import annotations
 
 import functools
-import os
 import random
 from pathlib import Path
 from typing import Any
@@ -11,24 +11,26 @@ from typing import Any
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
+from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import EnvBase, ExcludeTransform, ParallelEnv, SerialEnv
-from torchrl.objectives import LossModule
+from torchrl.objectives import LossModule, SoftUpdate
 from torchrl.record.loggers import Logger, get_logger
 
+from torchrl_mtc._compat import without_former_sac_settings
 from torchrl_mtc.data import make_history_replay_buffer
 from torchrl_mtc.envs import env_suite, make_env
+from torchrl_mtc.evaluation import run_episodes
 from torchrl_mtc.modules import MTCNetworks, with_observation_history
 from torchrl_mtc.modules.spec import NetworkSpec
-from torchrl_mtc.objectives import make_loss, preset, preset_networks
-
-# Launchers such as submitit run each job in a fresh interpreter that unpickles it and imports
-# the recipes' helper modules; it inherits this environment, so their folder goes on its path.
-os.environ["PYTHONPATH"] = os.pathsep.join(
-    path for path in (str(Path(__file__).resolve().parent), os.environ.get("PYTHONPATH")) if path
+from torchrl_mtc.objectives import (
+    AuxiliaryPixelSACLoss,
+    TrunkSoftUpdate,
+    make_loss,
+    preset,
+    preset_networks,
 )
-
 
 
 def seed_everything(seed: int) -> None:
@@ -80,14 +82,25 @@ def make_network_spec(cfg: DictConfig, env: EnvBase) -> NetworkSpec:
     )
 
 
+#: The ``algo`` keys that are the recipe's, not loss arguments (``alpha_lr``: the multiplier's optimizer).
+RECIPE_ALGO_KEYS = ("name", "preset", "alpha_lr", "fixes")
+
+
 def make_loss_module(cfg: DictConfig, networks: MTCNetworks, env: EnvBase) -> LossModule:
-    """The loss of the algo's preset from the ``algo`` keys it takes; the others (``name``,
-    ``alpha_lr``, ``fixes``, and the MTC settings that a SAC run folder of an earlier release
-    holds) are not loss arguments."""
+    """The loss of the algo's preset from its ``algo`` keys (``RECIPE_ALGO_KEYS`` aside) and, for
+    the losses that take it, ``precision``; :func:`~torchrl_mtc.objectives.make_loss` refuses a
+    key that is not its argument."""
     accepts = preset(cfg.algo.preset).accepts
-    given = {**OmegaConf.to_container(cfg.algo, resolve=True), "precision": cfg.precision}
-    arguments = {key: value for key, value in given.items() if key in accepts}
+    algo = without_former_sac_settings(OmegaConf.to_container(cfg.algo, resolve=True), accepts)
+    arguments = {key: value for key, value in algo.items() if key not in RECIPE_ALGO_KEYS}
+    if "precision" in accepts:
+        arguments["precision"] = cfg.precision
     return make_loss(cfg.algo.preset, networks, action_spec=env.action_spec_unbatched, **arguments)
+
+
+def make_target_update(loss: LossModule, tau: float) -> SoftUpdate:
+    """The soft update of the loss's target networks (of a pixel loss's critic trunk too)."""
+    return (TrunkSoftUpdate if isinstance(loss, AuxiliaryPixelSACLoss) else SoftUpdate)(loss, tau=tau)
 
 
 def loss_autocast(cfg: DictConfig) -> torch.dtype | None:
@@ -144,6 +157,16 @@ def metric_tag(column: str) -> str:
     if column in DUAL_COLUMNS:
         return f"dual/{column}"
     return f"train/{column.removeprefix('train_')}"
+
+
+def evaluate(actor: TensorDictModuleBase, env: EnvBase, cfg: DictConfig) -> dict[str, float]:
+    """``eval_return`` and ``eval_return_std`` of ``eval.episodes`` deterministic episodes (and
+    ``eval_success`` where the task tells success)."""
+    episodes = run_episodes(actor, env, cfg.eval.episodes, cfg.env.episode_length)
+    row = {"eval_return": float(np.mean(episodes.returns)), "eval_return_std": float(np.std(episodes.returns))}
+    if episodes.success is not None:
+        row["eval_success"] = float(np.mean(episodes.success))
+    return row
 
 
 def policy_metadata(cfg: DictConfig) -> dict[str, Any]:

@@ -24,16 +24,26 @@ from torchrl_mtc.envs.perturbation import PERTURBATION_SETTINGS, Perturbation
 from torchrl_mtc.objectives import PRESETS, preset, preset_value
 from torchrl_mtc.training import cpu_has_native_bf16
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+#: The recipes' Hydra configs (the repository's ``configs/``).
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
 COMPILE_MODES = (None, "default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
 LOGGER_PACKAGES = {"csv": None, "tensorboard": "tensorboard", "wandb": "wandb", "mlflow": "mlflow"}
 #: The exit status of a refused config (the shell's convention for a usage error).
 CONFIG_ERROR_STATUS = 2
 
-# ``${preset:key,default}`` in configs/algo/mtc.yaml: the value the algo's preset fixes, else the default.
-OmegaConf.register_new_resolver(
-    "preset", lambda key, default, *, _parent_: preset_value(_parent_.preset, key, default), replace=True
-)
+
+
+def register_resolvers() -> None:
+    """Registers the resolvers of the recipes' configs with OmegaConf (again: replaced).
+
+    ``${preset:key,default}`` (configs/algo): the value the algo's preset fixes, else the
+    default; ``${run_dir:resume,default}`` (``hydra.run.dir``): the ``resume=`` folder, else the
+    default, a new one.
+    """
+    OmegaConf.register_new_resolver(
+        "preset", lambda key, default, *, _parent_: preset_value(_parent_.preset, key, default), replace=True
+    )
+    OmegaConf.register_new_resolver("run_dir", lambda resume, default: resume or default, replace=True)
 
 
 @contextmanager
