@@ -3,7 +3,7 @@ every function longer than ``--max-lines`` lines (its whole ``def``, docstring i
 
     python benchmarks/code_size.py                      # torchrl_mtc/ and recipes/
     python benchmarks/code_size.py torchrl_mtc --max-lines 60
-    python benchmarks/code_size.py recipes/mtc_sac.py recipes/run_config.py   # files, each listed
+    python benchmarks/code_size.py recipes/mtc_sac.py torchrl_mtc/recipes   # a file (listed) and a folder
 """
 
 from __future__ import annotations

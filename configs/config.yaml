@@ -12,7 +12,7 @@ defaults:
   - checkpoint: default
   - logger: csv
   - perturbation: none
-  # the recipe keeps its console in the run folder's mtc_sac.log itself (recipes/run_log.py)
+  # the recipe keeps its console in the run folder's mtc_sac.log itself (torchrl_mtc/recipes/run_log.py)
   - override hydra/job_logging: none
   - _self_
 

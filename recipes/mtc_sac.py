@@ -11,7 +11,7 @@ checkpoint and says how to resume; a second Ctrl-C exits at once.
 
 The builders are in :mod:`torchrl_mtc.recipes.mtc_sac_utils`, the run folder's plumbing (lock,
 config checks, provenance, checkpoints, metrics) in :func:`~torchrl_mtc.recipes.run_folder.prepare_run`
-and :class:`~torchrl_mtc.recipes.run_records.RunRecords`.
+and :class:`~torchrl_mtc.recipes.run_folder.RunRecords`.
 """
 
 from __future__ import annotations
@@ -42,9 +42,8 @@ from torchrl_mtc.recipes.run_config import (
     register_resolvers,
     resolve_device,
 )
-from torchrl_mtc.recipes.run_folder import prepare_run
+from torchrl_mtc.recipes.run_folder import RunRecords, prepare_run
 from torchrl_mtc.recipes.run_log import log, run_errors, run_log
-from torchrl_mtc.recipes.run_records import RunRecords
 from torchrl_mtc.recipes.stop_signals import StopRequest, unsignalled_children
 from torchrl_mtc.training import (
     RunTimeEstimate,
@@ -108,7 +107,6 @@ def main(cfg: DictConfig) -> None:
             update = UpdateStep(loss, optimizers, None, compile=cfg.compile, compile_mode=cfg.compile_mode,
                                 cudagraphs=cfg.cudagraphs, autocast=loss_autocast(cfg))
             metric_names = preset(cfg.algo.preset).metric_names
-            updates_per_batch = cfg.collector.frames_per_batch * cfg.optim.utd_ratio
             bar = tqdm(total=total_frames, initial=progress.frames, desc=cfg.run_name, unit="frame", mininterval=2.0)
             estimate = RunTimeEstimate(total_frames, cfg.time_estimate_updates)
             for batch in collector:
@@ -116,7 +114,7 @@ def main(cfg: DictConfig) -> None:
                 replay.extend(batch)
                 progress.record_episodes(batch)
                 if len(replay) >= cfg.collector.init_random_frames:
-                    for _ in range(updates_per_batch):
+                    for _ in range(cfg.collector.frames_per_batch * cfg.optim.utd_ratio):  # updates per batch
                         progress.add_stats(loss_stats(update(replay.sample()), metric_names))
                         progress.updates += 1
                         if progress.updates % cfg.optim.target_update_interval == 0:

@@ -409,7 +409,7 @@ def test_every_preset_that_can_fix_alpha_keeps_it_untrained(preset):
 def test_a_preset_that_learns_its_temperature_refuses_fixed_alpha(preset):
     networks = _preset_networks(preset)
     assert len(loss_parameter_groups(make_loss(preset, networks, fixed_alpha=False))["loss_alpha"]) == 1
-    with pytest.raises(ValueError, match=f"preset '{preset}' learns its temperature.*fixed_alpha=True"):
+    with pytest.raises(ValueError, match=f"fixed_alpha=True is not allowed: fixed_alpha must be false: preset '{preset}' learns its temperature"):
         make_loss(preset, networks, fixed_alpha=True)
 
 

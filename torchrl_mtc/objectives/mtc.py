@@ -23,6 +23,7 @@ from torchrl_mtc.objectives._common import (
     next_key,
     resolve_target_entropy,
 )
+from torchrl_mtc.objectives.argument_error import ArgumentError
 from torchrl_mtc.objectives.total_correlation import (
     TotalCorrelation,
     TotalCorrelationBound,
@@ -510,11 +511,12 @@ def _check_arguments(
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {value!r}.")
     if policy_history > history_length:
-        raise ValueError(
-            f"policy_history={policy_history} is larger than history_length={history_length}: "
-            "the policy reads the latents of the last policy_history steps of each replay slice, "
-            f"which holds history_length steps up to a trained step. Use policy_history <= "
-            f"{history_length}."
+        raise ArgumentError(
+            "policy_history",
+            policy_history,
+            f"{{policy_history}}={policy_history} is larger than {{history_length}}={history_length}: MTC's "
+            "policy reads its history from the replay slices, which hold {history_length} steps up to a "
+            f"trained step. Use {{policy_history}} <= {history_length}.",
         )
     if entropy_init <= 0:
         raise ValueError(f"entropy_init must be > 0 (beta is learned as log beta), got {entropy_init!r}.")

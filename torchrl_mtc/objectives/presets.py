@@ -17,6 +17,7 @@ from torchrl.objectives.utils import ValueEstimators
 from torchrl_mtc.modules.actor_critic import MTCNetworks
 from torchrl_mtc.modules.encoder import DetachedTrunk
 from torchrl_mtc.modules.rpc import RPCNetworks
+from torchrl_mtc.objectives.argument_error import ArgumentError
 from torchrl_mtc.objectives.curl import CURLLoss
 from torchrl_mtc.objectives.lz_sac import LZSACLoss
 from torchrl_mtc.objectives.mtc import MTCLoss
@@ -301,16 +302,18 @@ def make_loss(name: str, networks: Networks, **arguments: Any) -> LossModule:
         if key in arguments and arguments[key] != value:
             raise ValueError(f"preset {name!r} fixes {key}={value!r}; got {key}={arguments[key]!r}.")
     if row.learned_alpha and arguments.get("fixed_alpha"):
-        raise ValueError(
-            f"preset {name!r} learns its temperature (its loss has no fixed alpha); got "
-            "fixed_alpha=True. Use fixed_alpha=False."
+        raise ArgumentError(
+            "fixed_alpha", arguments["fixed_alpha"], "{fixed_alpha} must be false: {preset} learns its temperature.",
+            preset=f"preset {name!r}",
         )
     policy_history = arguments.get("policy_history", 1)
     if policy_history != 1 and not row.history_policy:
         histories = [key for key, other in PRESETS.items() if other.history_policy]
-        raise ValueError(
-            f"preset {name!r} trains a policy on the current observation; got "
-            f"policy_history={policy_history!r}. History policies: {histories}."
+        raise ArgumentError(
+            "policy_history", policy_history,
+            f"{{policy_history}}={policy_history!r}: {{preset}} trains a policy on the current observation; "
+            f"history policies are trained by the presets {histories}. Use {{policy_history}}=1.",
+            preset=f"preset {name!r}",
         )
     loss = row.build(networks, {**arguments, **row.fixes})
     if not row.regularised:

@@ -25,6 +25,7 @@ from torchrl_mtc.modules.encoder import GaussianEncoder
 from torchrl_mtc.modules.history import window_latents
 from torchrl_mtc.modules.predictors import ActionPredictor, LatentDynamicsPredictor
 from torchrl_mtc.objectives._common import PolicySamples, next_key, trained_steps
+from torchrl_mtc.objectives.argument_error import ArgumentError
 
 _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 PRECISIONS = ("fp32", "bf16")
@@ -153,7 +154,7 @@ class TotalCorrelationBound(nn.Module):
         stored_action_bound: bool = False, precision: str = "fp32", action_key: NestedKey = "action",
     ) -> None:
         if not 0.0 <= bound_weight <= 1.0:
-            raise ValueError(f"bound_weight (m) must lie in [0, 1], got {bound_weight!r}.")
+            raise ArgumentError("bound_weight", bound_weight, f"{{bound_weight}} (m) must lie in [0, 1], got {bound_weight!r}.")
         if bound_weight > 0 and (action_predictor is None or policy is None):
             raise ValueError(
                 f"bound_weight={bound_weight} > 0 weights the action bound, which needs an "

@@ -135,10 +135,8 @@ def make_logger(cfg: DictConfig, run_dir: Path) -> Logger | None:
     """TorchRL's logger of ``logger.backend`` (``metrics.csv`` is written either way)."""
     if cfg.logger.backend == "csv":
         return None
-    extra: dict[str, Any] = {}
-    if cfg.logger.backend == "wandb":
-        # TorchRL 0.15's WandbLogger reads the project from wandb_kwargs only.
-        extra = {"wandb_kwargs": {"project": cfg.logger.project}}
+    # TorchRL 0.15's WandbLogger reads the project from wandb_kwargs only.
+    extra = {"wandb_kwargs": {"project": cfg.logger.project}} if cfg.logger.backend == "wandb" else {}
     return get_logger(cfg.logger.backend, logger_name=str(run_dir), experiment_name=cfg.run_name, **extra)
 
 

@@ -1,7 +1,10 @@
 """What ``mtc_sac.py`` accepts: the command line's group options and every config value.
 
-Everything here runs before any work and before the run folder is written; each problem is one
-``ValueError`` naming the full key, the value and what is allowed. :func:`config_errors` (which
+Everything here runs before training and before the run folder is written; each problem is one
+``ValueError`` naming the full key, the value and what is allowed. The rules of a library object
+are its own: the config's perturbations, env, networks and loss are built, and their refusal is
+said under the config's key (:func:`naming`, :class:`~torchrl_mtc.objectives.argument_error.ArgumentError`);
+what is checked here involves the config itself (types, groups together, the frame arithmetic). :func:`config_errors` (which
 ``evaluate.py`` uses too) turns it into one line on stderr and exit status 2.
 """
 
@@ -22,6 +25,8 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_mtc.envs import env_suite
 from torchrl_mtc.envs.perturbation import PERTURBATION_SETTINGS, Perturbation
 from torchrl_mtc.objectives import PRESETS, preset, preset_value
+from torchrl_mtc.objectives.argument_error import ArgumentError
+from torchrl_mtc.recipes.mtc_sac_utils import make_loss_module, make_network_spec, make_task_env
 from torchrl_mtc.training import cpu_has_native_bf16
 
 #: The recipes' Hydra configs (the repository's ``configs/``).
@@ -192,7 +197,7 @@ def validate_config(cfg: DictConfig) -> None:
     _non_negative_int(cfg, "seed")
     _positive_int(cfg, "time_estimate_updates")
     _check(cfg, "threads", lambda v: v is None or (_is_int(v) and v >= 1), "null (torch's default) or an integer >= 1")
-    for key in ("compile", "cudagraphs", "collector.parallel_envs", "algo.fixed_alpha"):
+    for key in ("compile", "cudagraphs", "collector.parallel_envs", "replay.pin_memory", "algo.fixed_alpha"):
         _check(cfg, key, lambda v: isinstance(v, bool), "true or false")
     _check(cfg, "precision", lambda v: v in ("fp32", "bf16", "auto"), "fp32, bf16 or auto")
     _check(cfg, "compile_mode", lambda v: v in COMPILE_MODES, f"one of {list(COMPILE_MODES)}")
@@ -210,7 +215,6 @@ def validate_config(cfg: DictConfig) -> None:
         _positive_int(cfg, key)
     _non_negative_int(cfg, "collector.init_random_frames")
     _check(cfg, "replay.prefetch", lambda v: v is None or (_is_int(v) and v >= 1), "null or an integer >= 1")
-    _check(cfg, "replay.pin_memory", lambda v: isinstance(v, bool), "true or false")
     _non_negative_int(cfg, "env.random_shift")
     for key in ("network.encoder_hidden", "network.critic_hidden", "network.predictor_mlp_hidden"):
         _check(cfg, key, lambda v: len(v) > 0 and all(_is_int(n) and n >= 1 for n in v), "a list of integers >= 1")
@@ -226,7 +230,7 @@ def validate_config(cfg: DictConfig) -> None:
         else:
             _positive_real(cfg, "algo.alpha_init")
         _positive_real(cfg, "algo.alpha_lr")
-        _real_in(cfg, "algo.bound_weight", 0.0, 1.0)
+        _check(cfg, "algo.bound_weight", _is_real, "a finite number")  # the loss says which
         _check(cfg, "algo.target_bound", _is_real, "a finite number")
     backend = _check(cfg, "logger.backend", lambda v: v in LOGGER_PACKAGES, f"one of {list(LOGGER_PACKAGES)}")
     package = LOGGER_PACKAGES[backend]
@@ -236,6 +240,7 @@ def validate_config(cfg: DictConfig) -> None:
     _check_preset(cfg)
     _check_policy_history(cfg)
     _check_consistency(cfg)
+    _check_loss(cfg)
 
 
 def _check_perturbation(cfg: DictConfig) -> None:
@@ -259,6 +264,22 @@ def _check_perturbation(cfg: DictConfig) -> None:
         raise ValueError(f"{named or f'perturbation={perturbation!r}'}: {error}") from error
 
 
+def _check_loss(cfg: DictConfig) -> None:
+    """Builds the evaluation env, the networks and the loss as the run does: the loss's refusal of
+    an argument names its ``algo`` key, any other refusal the algo."""
+    cfg = OmegaConf.merge(cfg, {"precision": resolve_precision(cfg.precision, resolve_device(cfg.device))})
+    env = make_task_env(cfg, cfg.seed, train=False)
+    try:
+        make_loss_module(cfg, make_network_spec(cfg, env).build(env.action_spec_unbatched), env)
+    except ArgumentError as error:
+        names = {key: f"algo.{key}" for key in cfg.algo}
+        raise ValueError(error.message({**names, "preset": f"algo={cfg.algo.name!r}"})) from error
+    except TypeError as error:
+        raise ValueError(f"algo={cfg.algo.name!r}: {error}") from error
+    finally:
+        env.close()
+
+
 def _builds_without(perturbation: dict[str, Any], key: str) -> bool:
     """Whether ``perturbation`` builds with ``key`` left at its default."""
     try:
@@ -274,14 +295,12 @@ def _check_preset(cfg: DictConfig) -> None:
     row = preset(cfg.algo.preset)
     for key, value in row.fixes.items():
         _check(cfg, f"algo.{key}", lambda v, fixed=value: v == fixed, f"{value!r}, which algo={name!r} fixes")
-    if row.learned_alpha:
-        _check(cfg, "algo.fixed_alpha", lambda v: v is False, f"false: algo={name!r} learns its temperature")
     if cfg.algo.get("fixes") is None:
         return
     fixes = OmegaConf.to_container(cfg.algo.fixes, resolve=True)
     refused = [
         f"{key}={value!r} ({name} uses {fixed!r})"
-        for key, fixed in _flatten(fixes).items()
+        for key, fixed in flatten(fixes).items()
         if (value := _selected(cfg, key)) != fixed
     ]
     if refused:
@@ -292,29 +311,16 @@ def _check_preset(cfg: DictConfig) -> None:
 
 
 def _check_policy_history(cfg: DictConfig) -> None:
-    """``algo.policy_history`` > 1: an algo with a history policy, states, and enough history."""
+    """``algo.policy_history`` > 1: states, and episodes that long (the loss refuses it for an
+    algo without a history policy)."""
     history = cfg.algo.policy_history
     if history == 1:
         return
     key = f"algo.policy_history={history}"
-    row = preset(cfg.algo.preset)
-    if not row.history_policy:
-        histories = [name for name, other in PRESETS.items() if other.history_policy]
-        raise ValueError(
-            f"{key}: algo={cfg.algo.name!r} trains a policy on the current observation; history "
-            f"policies are trained by the presets {histories} (algo=mtc_history, "
-            "algo=sac_history). Use algo.policy_history=1."
-        )
     if env_suite(cfg.env.family).pixels:
         raise ValueError(
             f"{key}: {cfg.env.name} observes pixels, already a stack of frames; history policies "
             "read state vectors. Use algo.policy_history=1."
-        )
-    if row.regularised and history > cfg.algo.history_length:
-        raise ValueError(
-            f"{key} is larger than algo.history_length={cfg.algo.history_length}: MTC's policy "
-            "reads its history from the replay slices, which hold algo.history_length steps up to "
-            f"a trained step. Use algo.policy_history <= {cfg.algo.history_length}."
         )
     if history > cfg.env.episode_length:
         raise ValueError(
@@ -323,12 +329,12 @@ def _check_policy_history(cfg: DictConfig) -> None:
         )
 
 
-def _flatten(node: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """``{"network": {"latent_dim": 10}}`` -> ``{"network.latent_dim": 10}``."""
+def flatten(node: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"network": {"latent_dim": 10}, "perturbation": {}}`` -> ``{"network.latent_dim": 10, "perturbation": {}}``."""
     flat: dict[str, Any] = {}
     for key, value in node.items():
-        if isinstance(value, dict):
-            flat.update(_flatten(value, f"{prefix}{key}."))
+        if isinstance(value, dict) and value:
+            flat.update(flatten(value, f"{prefix}{key}."))
         else:
             flat[f"{prefix}{key}"] = value
     return flat

@@ -7,20 +7,48 @@ Either way the folder is locked for this process (:class:`~torchrl_mtc.training.
 each process that trains it appends its record to ``provenance.yaml``
 (:mod:`torchrl_mtc.training.provenance`): the code, the libraries, the machine, the precision
 ``auto`` chose, and for a resume the frame it resumed from and each key it changed.
+
+:class:`RunRecords` is what the run keeps there as it trains: ``metrics.csv`` (and the logger's
+copy), the checkpoints a resume continues from, ``policy.pt`` and ``learning_curve.png``.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
+from tensordict import NestedKey
+from torchrl.data import ReplayBuffer, TensorSpec
+from torchrl.modules import ProbabilisticActor
+from torchrl.objectives import LossModule
 
-from torchrl_mtc.recipes.run_config import resolve_device, resolve_precision, validate_config
-from torchrl_mtc.training import RunLock
+from torchrl_mtc.modules.spec import NetworkSpec
+from torchrl_mtc.objectives import preset
+from torchrl_mtc.recipes.mtc_sac_utils import make_logger, metric_tag, policy_metadata
+from torchrl_mtc.recipes.run_config import (
+    flatten,
+    resolve_device,
+    resolve_precision,
+    validate_config,
+)
+from torchrl_mtc.training import (
+    RUN_COLUMNS,
+    CheckpointManager,
+    MetricsCSV,
+    Progress,
+    RunLock,
+    plot_learning_curve,
+    policy_payload,
+    restore_checkpoint,
+    save_checkpoint,
+    save_policy,
+)
 from torchrl_mtc.training.provenance import append_provenance, provenance_record
 
 CONFIG_FILE = "config.yaml"
@@ -39,17 +67,7 @@ def _is_resumable(key: str) -> bool:
 
 
 def _flatten(cfg: DictConfig) -> dict[str, Any]:
-    flat: dict[str, Any] = {}
-
-    def walk(node: Any, prefix: str) -> None:
-        if isinstance(node, dict) and node:
-            for key, value in node.items():
-                walk(value, f"{prefix}.{key}" if prefix else str(key))
-        else:
-            flat[prefix] = node
-
-    walk(OmegaConf.to_container(cfg, resolve=True), "")
-    return flat
+    return flatten(OmegaConf.to_container(cfg, resolve=True))
 
 
 def config_differences(saved: DictConfig, current: DictConfig) -> list[str]:
@@ -117,12 +135,12 @@ def prepare_run(cfg: DictConfig) -> tuple[DictConfig, RunFolder]:
     """
     overrides = list(HydraConfig.get().overrides.task)
     requested_precision = cfg.precision
+    saved = None
     if cfg.resume:
         run_dir = Path(cfg.resume)
-        saved_path = run_dir / CONFIG_FILE
-        if not saved_path.exists():
-            raise ValueError(f"resume={cfg.resume!r} is not a training run folder: {saved_path} does not exist.")
-        saved = OmegaConf.load(saved_path)
+        if not (run_dir / CONFIG_FILE).exists():
+            raise ValueError(f"resume={cfg.resume!r} is not a training run folder: {run_dir / CONFIG_FILE} does not exist.")
+        saved = OmegaConf.load(run_dir / CONFIG_FILE)
         cfg = resumed_config(saved, cfg, overrides)
         differences = config_differences(saved, cfg)
         if differences:
@@ -131,27 +149,27 @@ def prepare_run(cfg: DictConfig) -> tuple[DictConfig, RunFolder]:
                 f"{', '.join(RESUMABLE_KEYS[1:])} may change. Refused: {'; '.join(differences)}. "
                 f"Resume it with its own settings: python recipes/mtc_sac.py resume={cfg.resume}"
             )
-        validate_config(cfg)
-        cfg.precision = resolve_precision(cfg.precision, resolve_device(cfg.device))
-        lock = RunLock(run_dir).acquire()
-        changed = resumed_changes(saved, cfg)
-        if changed:
-            updated = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-            updated.resume = saved.get("resume")
-            _save_atomically(updated, saved_path)
-        return cfg, RunFolder(run_dir, lock, requested_precision, changed)
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    else:
+        run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
         validate_config(cfg)
     except ValueError:
-        _remove_if_unused(run_dir)
+        if saved is None:
+            _remove_if_unused(run_dir)
         raise
     # the run's config records what auto chose on this machine
     cfg.precision = resolve_precision(cfg.precision, resolve_device(cfg.device))
     lock = RunLock(run_dir).acquire()
-    OmegaConf.save(cfg, run_dir / CONFIG_FILE, resolve=True)
-    OmegaConf.save(OmegaConf.create(overrides), run_dir / OVERRIDES_FILE)
-    return cfg, RunFolder(run_dir, lock, requested_precision)
+    if saved is None:
+        OmegaConf.save(cfg, run_dir / CONFIG_FILE, resolve=True)
+        OmegaConf.save(OmegaConf.create(overrides), run_dir / OVERRIDES_FILE)
+        return cfg, RunFolder(run_dir, lock, requested_precision)
+    changed = resumed_changes(saved, cfg)
+    if changed:
+        updated = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+        updated.resume = saved.get("resume")
+        _save_atomically(updated, run_dir / CONFIG_FILE)
+    return cfg, RunFolder(run_dir, lock, requested_precision, changed)
 
 
 def resumed_changes(saved: DictConfig, current: DictConfig) -> dict[str, dict[str, Any]]:
@@ -176,3 +194,95 @@ def _remove_if_unused(run_dir: Path) -> None:
     """Deletes the new run folder Hydra made when the run never started (it is empty)."""
     if run_dir.is_dir() and not any(run_dir.iterdir()):
         run_dir.rmdir()
+
+
+class RunRecords:
+    """The records of the run in ``folder`` that trains ``loss`` with ``optimizers`` on ``replay``.
+
+    Checkpoints and ``policy.pt`` hold the ``actor`` of the networks ``spec`` describes, for the
+    actions of ``action_spec`` and the observation entries ``observation_keys``. :meth:`restore`
+    continues from the folder's last checkpoint (the config was checked against the folder's
+    once, by :func:`~torchrl_mtc.recipes.run_folder.prepare_run`).
+    """
+
+    def __init__(
+        self,
+        cfg: DictConfig,
+        folder: RunFolder,
+        *,
+        loss: LossModule,
+        optimizers: Mapping[str, torch.optim.Optimizer],
+        replay: ReplayBuffer,
+        spec: NetworkSpec,
+        actor: ProbabilisticActor,
+        action_spec: TensorSpec,
+        observation_keys: Sequence[NestedKey] | None,
+    ) -> None:
+        self.cfg, self.folder, self.path = cfg, folder, folder.path
+        self.loss, self.optimizers, self.replay = loss, optimizers, replay
+        self.policy = (spec, actor, action_spec, policy_metadata(cfg))
+        self.observation_keys = observation_keys
+        self.checkpoints = CheckpointManager(self.path / "checkpoints", cfg.checkpoint.keep_last)
+        self.metrics = MetricsCSV(self.path / "metrics.csv", (*RUN_COLUMNS, *preset(cfg.algo.preset).metric_columns(loss)))
+        self.logger = make_logger(cfg, self.path)
+        # resolved once, as every checkpoint saves it
+        self.config_yaml = OmegaConf.to_yaml(cfg, resolve=True)
+        self.progress = Progress()
+
+    def restore(self) -> Progress:
+        """Loads the last checkpoint (if any) and appends this process's record to ``provenance.yaml``."""
+        self.progress = restore_checkpoint(
+            self.checkpoints, loss=self.loss, optimizers=self.optimizers, replay=self.replay, metrics=self.metrics
+        )
+        self.folder.record_start(self.cfg, self.progress.frames)
+        return self.progress
+
+    def log(self, row: Mapping[str, float]) -> None:
+        """Appends ``row`` to ``metrics.csv`` and gives it to the logger, each value in its tag group."""
+        self.metrics.append(row)
+        if self.logger is not None:
+            for key, value in row.items():
+                if key != "frames":  # the step of every value
+                    self.logger.log_scalar(metric_tag(key), value, step=self.progress.frames)
+
+    def checkpoint(self) -> None:
+        save_checkpoint(
+            self.checkpoints,
+            self.progress,
+            config=self.config_yaml,
+            loss=self.loss,
+            optimizers=self.optimizers,
+            replay=self.replay if self.cfg.checkpoint.save_replay else None,
+            policy=policy_payload(*self.policy, observation_keys=self.observation_keys),
+        )
+
+    def stop(self) -> str:
+        """Checkpoints the frames trained since the last checkpoint, releases the folder and says
+        how to resume."""
+        if self.checkpoints.latest_frames() < self.progress.frames:
+            self.checkpoint()
+        self.folder.lock.release()
+        return self.resume_line()
+
+    def resume_line(self, *, interrupted_again: bool = False) -> str:
+        """What an interrupted run says: the frame it stopped at and how to resume it (and, when
+        a second signal cut the checkpoint short, the frame the resume continues from)."""
+        line = (
+            f"interrupted at frame {self.progress.frames}; resume with: python recipes/mtc_sac.py "
+            f"resume={self.path}"
+        )
+        resumed_from = self.checkpoints.latest_frames()
+        if interrupted_again and resumed_from < self.progress.frames:
+            line += f" (it continues from frame {resumed_from}, the last checkpoint)"
+        return line
+
+    def finish(self) -> None:
+        """Writes ``policy.pt`` and ``learning_curve.png`` and releases the run folder."""
+        save_policy(self.path / "policy.pt", *self.policy, observation_keys=self.observation_keys)
+        plot_learning_curve(
+            self.path / "metrics.csv",
+            self.path / "learning_curve.png",
+            title=self.cfg.run_name,
+            target_bound=self.cfg.algo.target_bound if preset(self.cfg.algo.preset).regularised else None,
+        )
+        self.folder.lock.release()
