@@ -11,6 +11,7 @@ what is checked here involves the config itself (types, groups together, the fra
 from __future__ import annotations
 
 import importlib.util
+import logging
 import math
 import os
 import sys
@@ -268,8 +269,11 @@ def _check_loss(cfg: DictConfig) -> None:
     """Builds the evaluation env, the networks and the loss as the run does: the loss's refusal of
     an argument names its ``algo`` key, any other refusal the algo."""
     cfg = OmegaConf.merge(cfg, {"precision": resolve_precision(cfg.precision, resolve_device(cfg.device))})
-    env = make_task_env(cfg, cfg.seed, train=False)
+    quiet = logging.root.manager.disable
+    logging.disable(logging.INFO)  # the libraries' notes (dm_control's OpenGL backend): the run's first line names its folder
+    env = None
     try:
+        env = make_task_env(cfg, cfg.seed, train=False)
         make_loss_module(cfg, make_network_spec(cfg, env).build(env.action_spec_unbatched), env)
     except ArgumentError as error:
         names = {key: f"algo.{key}" for key in cfg.algo}
@@ -277,7 +281,9 @@ def _check_loss(cfg: DictConfig) -> None:
     except TypeError as error:
         raise ValueError(f"algo={cfg.algo.name!r}: {error}") from error
     finally:
-        env.close()
+        logging.disable(quiet)
+        if env is not None:
+            env.close()
 
 
 def _builds_without(perturbation: dict[str, Any], key: str) -> bool:
