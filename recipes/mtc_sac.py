@@ -71,11 +71,10 @@ def main(cfg: DictConfig) -> None:
         with unsignalled_children():
             train_env = make_task_env(cfg, cfg.seed, train=True)
         eval_env = make_task_env(cfg, cfg.seed + 10_000, train=False, device=device)
-        action_spec = train_env.action_spec_unbatched
 
         # networks, loss and target networks, optimizers
         spec = make_network_spec(cfg, train_env)
-        networks = spec.build(action_spec).to(device)
+        networks = spec.build(train_env.action_spec_unbatched).to(device)
         loss = make_loss_module(cfg, networks, train_env)
         target_update = make_target_update(loss, cfg.optim.tau)
         optimizers = make_optimizers(
@@ -86,9 +85,9 @@ def main(cfg: DictConfig) -> None:
         replay = make_replay(cfg, spec, device, unread_policy_entries(networks.actor, loss))
 
         # the run's records, restored from its last checkpoint: a resume continues on fresh episodes
-        observation_keys = concatenated_observation_keys(eval_env, spec.observation_key)
-        run = RunRecords(cfg, folder, loss=loss, optimizers=optimizers, replay=replay, spec=spec,
-                         actor=networks.actor, action_spec=action_spec, observation_keys=observation_keys)
+        run = RunRecords(cfg, folder, loss=loss, optimizers=optimizers, replay=replay, spec=spec, actor=networks.actor,
+                         action_spec=train_env.action_spec_unbatched,
+                         observation_keys=concatenated_observation_keys(eval_env, spec.observation_key))
         progress = run.restore()
         train_env.set_seed(cfg.seed + progress.frames)
         stop.on_second = lambda _: log.info(run.resume_line(interrupted_again=True))

@@ -276,8 +276,7 @@ def _check_loss(cfg: DictConfig) -> None:
         env = make_task_env(cfg, cfg.seed, train=False)
         make_loss_module(cfg, make_network_spec(cfg, env).build(env.action_spec_unbatched), env)
     except ArgumentError as error:
-        names = {key: f"algo.{key}" for key in cfg.algo}
-        raise ValueError(error.message({**names, "preset": f"algo={cfg.algo.name!r}"})) from error
+        raise ValueError(error.message({**{key: f"algo.{key}" for key in cfg.algo}, "preset": f"algo={cfg.algo.name!r}"})) from error
     except TypeError as error:
         raise ValueError(f"algo={cfg.algo.name!r}: {error}") from error
     finally:

@@ -220,8 +220,7 @@ class RunRecords:
     ) -> None:
         self.cfg, self.folder, self.path = cfg, folder, folder.path
         self.loss, self.optimizers, self.replay = loss, optimizers, replay
-        self.policy = (spec, actor, action_spec, policy_metadata(cfg))
-        self.observation_keys = observation_keys
+        self.policy, self.observation_keys = (spec, actor, action_spec, policy_metadata(cfg)), observation_keys
         self.checkpoints = CheckpointManager(self.path / "checkpoints", cfg.checkpoint.keep_last)
         self.metrics = MetricsCSV(self.path / "metrics.csv", (*RUN_COLUMNS, *preset(cfg.algo.preset).metric_columns(loss)))
         self.logger = make_logger(cfg, self.path)
