@@ -19,12 +19,13 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(VENV)/bin/python -m pytest -q -m "not slow"
 
-# MTC learning to balance InvertedPendulum-v5 in a few minutes on two cores, with the fast settings
-# (8 trained transitions per slice; bfloat16 where the CPU has it in hardware, else float32):
-# runs/<name>/{metrics.csv,learning_curve.png,policy.pt}
-QUICKSTART := env=gym/InvertedPendulum-v5 network=small algo.trained_positions=8 precision=auto \
-	collector.total_frames=4000 collector.init_random_frames=1000 eval.interval_frames=1000 \
-	eval.episodes=5 checkpoint.interval_frames=2000 logger.interval_frames=500
+# MTC (algo=mtc, its regulariser in the loss) learning to balance InvertedPendulum-v5 in about
+# 4 minutes of training on two cores, with the quick start's own settings, not the paper's:
+# network=quickstart and optim=quickstart (configs/), history 4 and batches of 128 (README,
+# "Quick start"): runs/<name>/{metrics.csv,learning_curve.png,policy.pt}
+QUICKSTART := env=gym/InvertedPendulum-v5 network=quickstart optim=quickstart algo.history_length=4 \
+	env.batch_size=128 collector.total_frames=8000 collector.init_random_frames=1000 \
+	eval.interval_frames=2000 eval.episodes=5 checkpoint.interval_frames=4000 logger.interval_frames=500
 
 quickstart: $(STAMP)
 	$(VENV)/bin/python recipes/mtc_sac.py $(QUICKSTART) $(ARGS)
