@@ -1,5 +1,5 @@
 # The quick start's networks (make quickstart), not the paper's: 64 x 2 encoder, actor and critic,
-# predictors LSTM 32 + 32-32, so that InvertedPendulum-v5 gets its ~10k updates in minutes on a
+# predictors LSTM 32 + 32-32, so that InvertedPendulum-v5 gets its 7000 updates in minutes on a
 # CPU; the latent keeps the task's size
 defaults:
   - paper
