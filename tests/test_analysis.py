@@ -244,9 +244,7 @@ def test_writers_reproduce_the_committed_walker_stand_tables(tmp_path: Path, run
 
 
 def test_write_dual_reproduces_docs_results_dual(tmp_path: Path) -> None:
-    # docs/results/dual predates the confirmation's runs, kept under in_progress/ until they finish
-    folders = [folder for folder in analysis.run_folders(RESULTS) if "in_progress" not in folder.parts]
-    analysis.write_dual(folders, tmp_path, 0.9)
+    analysis.write_dual(analysis.run_folders(RESULTS), tmp_path, 0.9)
     names = sorted(path.name for path in tmp_path.iterdir())
     assert names == ["dual.csv", "dual.png", "dual_rates.csv"]
     assert [name for name in names if not filecmp.cmp(tmp_path / name, RESULTS / "dual" / name, shallow=False)] == []
