@@ -32,7 +32,7 @@ def _dumped_entries(run_dir: Path, frames: int) -> tuple[set[str], int]:
     return {".".join(entry["key"]) for entry in storage["entries"]}, storage["length"]
 
 
-@pytest.mark.parametrize("path", sorted((ROOT / "docs" / "results").rglob("policy.pt")), ids=str)
+@pytest.mark.parametrize("path", sorted((ROOT / "docs").rglob("policy.pt")), ids=str)
 def test_committed_policy_files_load_and_act(path):
     actor, payload = load_policy(path)
     spec = network_spec(payload)
