@@ -38,7 +38,6 @@ LOGGER_PACKAGES = {"csv": None, "tensorboard": "tensorboard", "wandb": "wandb", 
 CONFIG_ERROR_STATUS = 2
 
 
-
 def register_resolvers() -> None:
     """Registers the resolvers of the recipes' configs with OmegaConf (again: replaced).
 
