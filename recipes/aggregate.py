@@ -11,8 +11,8 @@ Every folder under the sweep holding ``config.yaml`` and ``metrics.csv`` is a ru
 ``robustness*.csv`` (the paper's sweeps and any single sweep evaluated beside them),
 ``compressibility.csv``, ``predictability.csv``, ``trajectory.csv`` and ``episode.mp4``
 (``evaluate.py``) are used when present. Runs are grouped by task and method (``algo.name``);
-runs trained with distractors count as their own task. Scores are compared over the seeds
-every method has on every task; ``comparison.csv`` sets each method against each baseline.
+runs trained with distractors count as their own task. Tables cover the tasks every method
+has, each method with all its seeds on them; ``comparison.csv`` sets each method against each baseline.
 ``--preregistered`` adds ``confirmation.csv`` / ``.md``: the hypotheses of that file tested on its
 seeds only. The analysis itself is :mod:`torchrl_mtc.analysis` (:func:`~torchrl_mtc.analysis.aggregate`).
 """

@@ -95,26 +95,44 @@ def test_a_paper_table_without_a_column_is_refused(tmp_path: Path) -> None:
 
 # ----------------------------------------------------------------------------- computing tables
 
-def test_score_grid_keeps_the_tasks_and_seeds_every_method_has() -> None:
+def test_score_grid_keeps_the_tasks_every_method_has_and_each_methods_seeds_on_them() -> None:
     cells = {
         ("a", "sac"): {0: [1.0, 3.0], 1: [4.0], 2: [5.0]},
         ("a", "mtc"): {1: [6.0], 2: [7.0]},
         ("b", "sac"): {1: [8.0]},
     }
     tasks, scores, seeds = analysis.score_grid(cells)
-    assert tasks == ["a"] and seeds == [1, 2] and list(scores) == ["mtc", "sac"]
-    assert scores["sac"].tolist() == [[4.0], [5.0]]
+    assert tasks == ["a"] and seeds == {"mtc": [1, 2], "sac": [0, 1, 2]} and list(scores) == ["mtc", "sac"]
+    assert scores["sac"].tolist() == [[2.0], [4.0], [5.0]]
 
 
 def test_final_returns_are_the_committed_results_table(runs: list[analysis.Run]) -> None:
     tasks, scores, seeds = analysis.final_return_scores(runs)
-    assert seeds == [0, 1, 2]
+    assert seeds == {method: [0, 1, 2] for method in ("sac", "mtc_fast_dual", "mtc_noa_fast_dual")}
     rows = analysis.final_return_rows(scores, tasks, 0.9, analysis.final_frames(runs))
     committed = {row["method"]: row for row in _rows(ROOT / WALKER_STAND / "results_table.csv")}
     assert sorted(committed) == sorted(row["method"] for row in rows)
     for row in rows:
         assert str(row["mean"]) == committed[row["method"]]["mean"]
         assert str(row["ci"]) == committed[row["method"]]["ci"] and row["frames"] == "100000"
+
+
+def test_a_method_with_fewer_seeds_costs_the_others_none(runs: list[analysis.Run]) -> None:
+    """An ablation with 2 seeds beside 3 of the others: every table keeps each method's own seeds."""
+    fewer = [r for r in runs if (r.method, r.seed) != ("mtc_noa_fast_dual", 0)]
+    expected = {"mtc_fast_dual": [0, 1, 2], "sac": [0, 1, 2], "mtc_noa_fast_dual": [1, 2]}
+    _, scores, seeds = analysis.final_return_scores(fewer)
+    assert seeds == expected and {m: len(a) for m, a in scores.items()} == {m: len(s) for m, s in expected.items()}
+    (noise,) = [s for s in analysis.robustness_sweeps(analysis.robustness_rows(fewer)) if s.perturbation == "action_noise"]
+    assert noise.seeds == expected
+    # the normalisation's best clean mean is SAC's, the same with or without the ablation's seed 0
+    (full,) = [s for s in analysis.robustness_sweeps(analysis.robustness_rows(runs)) if s.perturbation == "action_noise"]
+    np.testing.assert_array_equal(noise.scores["sac"], full.scores["sac"])
+    table = analysis.compressibility_table(analysis.evaluation_rows(fewer, "compressibility.csv"))
+    assert table.trajectories == {"mtc_fast_dual": 90, "sac": 90, "mtc_noa_fast_dual": 60}
+    rows = analysis.comparison_rows(dict(analysis.robustness_samples(noise)), 0.9, 0.1, ("sac",))
+    assert {(row["method"], row["seeds"], row["baseline_seeds"]) for row in rows} == {
+        ("mtc_fast_dual", 3, 3), ("mtc_noa_fast_dual", 2, 3)}
 
 
 def test_learning_curves_average_the_seeds_at_shared_frames(runs: list[analysis.Run]) -> None:
@@ -128,7 +146,7 @@ def test_learning_curves_average_the_seeds_at_shared_frames(runs: list[analysis.
 def test_robustness_is_normalised_by_the_best_clean_mean(runs: list[analysis.Run]) -> None:
     sweeps = {sweep.perturbation: sweep for sweep in analysis.robustness_sweeps(analysis.robustness_rows(runs))}
     noise = sweeps["action_noise"]
-    assert noise.references == [0.0] and noise.seeds == [0, 1, 2]
+    assert noise.references == [0.0] and noise.seeds == {method: [0, 1, 2] for method in noise.scores}
     # the best method's mean at the clean level is 1, every other's below it
     clean = [scores[:, 0].mean() for scores in noise.scores.values()]
     assert max(clean) == pytest.approx(1.0) and sorted(clean)[0] < 1.0
@@ -146,7 +164,7 @@ def test_a_seeds_retained_share_is_the_comparisons(runs: list[analysis.Run]) -> 
     (noise,) = [s for s in analysis.robustness_sweeps(analysis.robustness_rows(runs)) if s.perturbation == "action_noise"]
     pooled = analysis.robustness_samples(noise)["walker_stand", "robustness_retained", ACTION_NOISE]
     for r in runs:
-        assert analysis.seed_value(r, "robustness_retained", ACTION_NOISE) == pooled[r.method][noise.seeds.index(r.seed)]
+        assert analysis.seed_value(r, "robustness_retained", ACTION_NOISE) == pooled[r.method][noise.seeds[r.method].index(r.seed)]
     assert 0.0 < pooled["sac"].min() and pooled["sac"].max() < 1.5
 
 
@@ -157,7 +175,7 @@ def test_retained_share_averages_the_perturbed_levels_share() -> None:
 
 def test_compressibility_normalises_by_the_largest_trajectory(runs: list[analysis.Run]) -> None:
     table = analysis.compressibility_table(analysis.evaluation_rows(runs, "compressibility.csv"))
-    assert table.tasks == ["walker_stand"] and table.trajectories == 90
+    assert table.tasks == ["walker_stand"] and table.trajectories == {method: 90 for method in table.normalised}
     assert max(array.max() for array in table.normalised.values()) == 1.0
     per_seed = table.samples["walker_stand", "compressed_bytes", "mean of a seed's trajectories"]
     sac_0 = next(r for r in runs if (r.method, r.seed) == ("sac", 0))

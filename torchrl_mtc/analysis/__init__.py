@@ -17,8 +17,8 @@ Examples:
     >>> from torchrl_mtc import analysis
     >>> runs = analysis.find_runs(Path("docs/results/walker_stand/runs"))
     >>> tasks, scores, seeds = analysis.final_return_scores(runs)
-    >>> tasks, sorted(scores), seeds
-    (['walker_stand'], ['mtc_fast_dual', 'mtc_noa_fast_dual', 'sac'], [0, 1, 2])
+    >>> tasks, seeds
+    (['walker_stand'], {'sac': [0, 1, 2], 'mtc_fast_dual': [0, 1, 2], 'mtc_noa_fast_dual': [0, 1, 2]})
 """
 
 from torchrl_mtc.analysis import comparison, dual, runs, tables, writers

@@ -4,7 +4,7 @@ predictability, each as the rows of its CSV and the per-seed samples that a comp
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence, Sized
 from typing import NamedTuple
 
 import numpy as np
@@ -36,6 +36,8 @@ __all__ = [
     "robustness_samples",
     "robustness_sweeps",
     "score_grid",
+    "seed_counts",
+    "with_two_seeds",
 ]
 
 #: The paper's column order (Table 1: MTC, RPC, RPC-Orig, LZ-SAC, SPAC, SAC; the pixel table
@@ -90,31 +92,56 @@ def final_frames(runs: Sequence[Run]) -> dict[tuple[str, str], str]:
     }
 
 
-def score_grid(cells: Cells) -> tuple[list[str], dict[str, np.ndarray], list[int]]:
-    """``(tasks, {method: [seeds, tasks]}, seeds)`` of the per-run means of ``cells``.
+def score_grid(cells: Cells) -> tuple[list[str], dict[str, np.ndarray], dict[str, list[int]]]:
+    """``(tasks, {method: [seeds, tasks]}, {method: seeds})`` of the per-run means of ``cells``.
 
-    Only tasks that every method has, and seeds that every remaining cell has, are kept.
+    Only tasks that every method has are kept, and of each method the seeds that have all of
+    them: methods may differ in seeds (eight of one, three of an ablation), and none loses a
+    seed because another lacks it.
 
     Examples:
-        >>> cells = {("a", "mtc"): {0: [1.0, 3.0], 1: [4.0]}, ("a", "sac"): {1: [5.0], 2: [6.0]}}
+        >>> cells = {("a", "mtc"): {0: [1.0, 3.0], 1: [4.0]}, ("a", "sac"): {1: [5.0], 2: [6.0]}, ("b", "sac"): {2: [1.0]}}
         >>> tasks, scores, seeds = score_grid(cells)
         >>> tasks, scores["mtc"].tolist(), seeds
-        (['a'], [[4.0]], [1])
+        (['a'], [[2.0], [4.0]], {'mtc': [0, 1], 'sac': [1, 2]})
     """
     methods = in_paper_order({method for _, method in cells})
     tasks = sorted({task for task, _ in cells})
     complete = [task for task in tasks if all((task, method) in cells for method in methods)]
     for task in set(tasks) - set(complete):
         note(f"leaving out {task}: not every method in {methods} has runs on it")
-    seed_sets = [set(cells[task, method]) for task in complete for method in methods]
-    seeds = sorted(set.intersection(*seed_sets)) if seed_sets else []
+    seeds = {
+        method: sorted(set.intersection(*(set(cells[task, method]) for task in complete))) if complete else []
+        for method in methods
+    }
     arrays = {
         method: np.array(
-            [[np.mean(cells[task, method][seed]) for task in complete] for seed in seeds]
-        )
+            [[np.mean(cells[task, method][seed]) for task in complete] for seed in seeds[method]]
+        ).reshape(len(seeds[method]), len(complete))
         for method in methods
     }
     return complete, arrays, seeds
+
+
+def with_two_seeds(seeds: Mapping[str, Sequence[int]], what: str) -> list[str]:
+    """The methods of ``seeds`` with 2 seeds or more (an interval needs them); a note names the others."""
+    for method, its_seeds in seeds.items():
+        if len(its_seeds) < 2:
+            note(f"{method} is left out of {what}: an interval needs 2 seeds, it has {list(its_seeds)}")
+    return [method for method, its_seeds in seeds.items() if len(its_seeds) >= 2]
+
+
+def seed_counts(samples: Mapping[str, Sized]) -> str:
+    """How many seeds ``samples`` (``{method: seeds or [seeds, ...] array}``) hold, for a figure's title.
+
+    Examples:
+        >>> seed_counts({"mtc": [0, 1, 2], "sac": [4, 5, 6]}), seed_counts({"mtc": [0, 1, 2], "sac": [0, 1]})
+        ('3 seeds', 'seeds: mtc 3, sac 2')
+    """
+    counts = {method: len(values) for method, values in samples.items()}
+    if len(set(counts.values())) == 1:
+        return f"{next(iter(counts.values()))} seeds"
+    return "seeds: " + ", ".join(f"{method} {count}" for method, count in counts.items())
 
 
 def mean_and_ci(samples: ArrayLike, confidence: float) -> tuple[np.ndarray, np.ndarray]:
@@ -142,8 +169,8 @@ def interval_rows(
     return rows
 
 
-def final_return_scores(runs: Sequence[Run]) -> tuple[list[str], dict[str, np.ndarray], list[int]]:
-    """:func:`score_grid` of the runs' final returns: the tasks and seeds every method has."""
+def final_return_scores(runs: Sequence[Run]) -> tuple[list[str], dict[str, np.ndarray], dict[str, list[int]]]:
+    """:func:`score_grid` of the runs' final returns: the tasks every method has, each method's seeds on them."""
     cells: dict[tuple[str, str], dict[int, list[float]]] = defaultdict(dict)
     for r in runs:
         cells[r.task, r.method][r.seed] = [r.final_return]
@@ -157,8 +184,9 @@ def final_return_rows(
     frames: Mapping[tuple[str, str], str],
 ) -> list[dict]:
     """A ``task, method, mean, ci, seeds, frames`` row per task and method of the final returns."""
-    seeds = len(next(iter(scores.values())))
-    rows = interval_rows(scores, "task", tasks, confidence, seeds=seeds)
+    rows = []
+    for method, array in scores.items():
+        rows += interval_rows({method: array}, "task", tasks, confidence, seeds=len(array))
     return [{**row, "frames": frames[row["task"], row["method"]]} for row in rows]
 
 
@@ -226,12 +254,14 @@ def retained_share(returns: Mapping[float, np.ndarray], reference: float) -> np.
 
 
 class RobustnessSweep(NamedTuple):
-    """One perturbation's sweep over the tasks and seeds that every method has at every level."""
+    """One perturbation's sweep over the tasks that every method has at every level, each
+    method's seeds with every level of them."""
 
     perturbation: str
     levels: list[float]
     tasks: list[str]
-    seeds: list[int]
+    #: ``{method: seeds}``
+    seeds: dict[str, list[int]]
     #: ``{level: {method: [seeds, tasks]}}`` mean returns
     curves: dict[float, dict[str, np.ndarray]]
     #: ``{method: [seeds, levels]}`` returns normalised per task by the best method's mean at ``references``
@@ -242,24 +272,31 @@ class RobustnessSweep(NamedTuple):
 
 def robustness_sweeps(rows: Iterable[Mapping[str, str]]) -> list[RobustnessSweep]:
     """Per perturbation, the returns normalised per task by the best method's unperturbed mean and
-    averaged over tasks (Figure 2). Perturbations without 2 seeds on a common task, or with a
-    task whose best mean return is not positive, are left out with a note."""
+    averaged over tasks (Figure 2). Methods without 2 seeds on the common tasks, and perturbations
+    with no such method or a task whose best mean return is not positive, are left out with a note."""
     sweeps = []
     for perturbation, by_level in sorted(robustness_cells(rows).items()):
         levels = sorted(by_level)
         grids = {level: score_grid(by_level[level]) for level in levels}
         tasks = sorted(set.intersection(*(set(grid[0]) for grid in grids.values())))
-        seeds = sorted(set.intersection(*(set(grid[2]) for grid in grids.values())))
-        if len(seeds) < 2 or not tasks:
-            note(f"no {perturbation} curves: they need 2 seeds on a common task, got {seeds}")
-            continue
         methods = in_paper_order(set.intersection(*(set(grid[1]) for grid in grids.values())))
+        seeds = {
+            method: sorted(set.intersection(*(set(grid[2][method]) for grid in grids.values())))
+            for method in methods
+        }
+        methods = with_two_seeds(seeds, f"the {perturbation} curves") if tasks else []
+        if not methods:
+            note(f"no {perturbation} curves: they need a method with 2 seeds on a common task")
+            continue
+        seeds = {method: seeds[method] for method in methods}
         curves = {}
         for level in levels:
             grid_tasks, arrays, grid_seeds = grids[level]
-            indices = [grid_seeds.index(seed) for seed in seeds]
             columns = [grid_tasks.index(task) for task in tasks]
-            curves[level] = {method: arrays[method][np.ix_(indices, columns)] for method in methods}
+            curves[level] = {
+                method: arrays[method][np.ix_([grid_seeds[method].index(seed) for seed in seeds[method]], columns)]
+                for method in methods
+            }
         sweep = SWEEPS.get(perturbation)
         references = [sweep.reference] if sweep is not None and sweep.reference in curves else levels
         best = np.max(
@@ -305,11 +342,11 @@ def robustness_samples(sweep: RobustnessSweep) -> SeedSamples:
 
 
 class Compressibility(NamedTuple):
-    """Compressed trajectory sizes over the tasks and seeds every method has."""
+    """Compressed trajectory sizes over the tasks every method has, each method's seeds on them."""
 
     tasks: list[str]
-    #: trajectories per task and method (the fewest any has)
-    trajectories: int
+    #: ``{method: trajectories per task}`` (the fewest of its tasks)
+    trajectories: dict[str, int]
     #: ``{method: [trajectories, tasks]}`` sizes divided per task by the largest one (Figure 3)
     normalised: dict[str, np.ndarray]
     #: each seed's mean compressed size in bytes, the unit a comparison of methods needs
@@ -325,22 +362,22 @@ def compressibility_table(rows: Iterable[Mapping[str, str]]) -> Compressibility 
         return None
     tasks, per_seed, seeds = score_grid(sizes)
     pooled = {
-        method: [np.concatenate([sizes[task, method][seed] for seed in seeds]) for task in tasks]
-        for method in in_paper_order({method for _, method in sizes})
+        method: [np.concatenate([sizes[task, method][seed] for seed in its_seeds]) for task in tasks]
+        for method, its_seeds in seeds.items() if its_seeds and tasks
     }
-    count = min(len(values) for per_task in pooled.values() for values in per_task)
-    if count < 2 or not tasks:
+    counts = {method: min(len(values) for values in per_task) for method, per_task in pooled.items()}
+    if not counts or min(counts.values()) < 2 or len(counts) < len(seeds):
         note("no compressibility figure: it needs 2 trajectories per task and method")
         return None
     arrays = {
-        method: np.stack([values[:count] for values in per_task], axis=1)
+        method: np.stack([values[:counts[method]] for values in per_task], axis=1)
         for method, per_task in pooled.items()
     }
     samples = {
         (task, "compressed_bytes", "mean of a seed's trajectories"): {m: a[:, j] for m, a in per_seed.items()}
         for j, task in enumerate(tasks)
     }
-    return Compressibility(tasks, count, metrics.normalise_by_largest(arrays), samples)
+    return Compressibility(tasks, counts, metrics.normalise_by_largest(arrays), samples)
 
 
 def predictability_table(
@@ -365,9 +402,12 @@ def predictability_table(
     for task in sorted({task for task, _, _ in nll}):
         methods = in_paper_order({method for t, method, _ in nll if t == task})
         horizons = sorted({h for t, _, h in nll if t == task})
-        seeds = min(len(nll[task, m, h]) for m in methods for h in horizons if (task, m, h) in nll)
-        if seeds < 2 or any((task, m, h) not in nll for m in methods for h in horizons):
+        if any((task, m, h) not in nll for m in methods for h in horizons):
+            note(f"no predictability figure for {task}: not every method has every horizon")
+            continue
+        seeds = {m: min(len(nll[task, m, h]) for h in horizons) for m in methods}
+        if min(seeds.values()) < 2:
             note(f"no predictability figure for {task}: it needs 2 seeds at every horizon")
             continue
-        figures[task] = (horizons, {m: np.array([nll[task, m, h][:seeds] for h in horizons]).T for m in methods})
+        figures[task] = (horizons, {m: np.array([nll[task, m, h][:seeds[m]] for h in horizons]).T for m in methods})
     return table, figures, dict(samples)

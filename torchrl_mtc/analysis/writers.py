@@ -42,6 +42,8 @@ from torchrl_mtc.analysis.tables import (
     predictability_table,
     robustness_samples,
     robustness_sweeps,
+    seed_counts,
+    with_two_seeds,
 )
 from torchrl_mtc.envs import SWEEPS
 from torchrl_mtc.evaluation import read_video_frames
@@ -121,8 +123,9 @@ def write_results_table(
         ("task", "method", "seed", "final_return", "final_success", "frames", "run"),
     )
     tasks, scores, seeds = final_return_scores(runs)
-    if len(seeds) < 2:
-        note(f"no results table: confidence intervals need 2 seeds shared by all runs, got {seeds}")
+    scores = {method: scores[method] for method in with_two_seeds(seeds, "the results table")}
+    if not scores or not tasks:
+        note("no results table: it needs a method with 2 seeds on every task of the runs")
         return tasks, {}
     (out / "results_table.md").write_text(metrics.results_table_markdown(scores, tasks, confidence=confidence))
     rows = final_return_rows(scores, tasks, confidence, frames)
@@ -206,12 +209,13 @@ def write_robustness(runs: Sequence[Run], out: Path, confidence: float) -> SeedS
         metrics.plot_robustness_curves(
             sweep.levels, sweep.scores, out / f"robustness_{perturbation}.png", confidence=confidence,
             xlabel=SWEEPS[perturbation].label if perturbation in SWEEPS else perturbation,
-            title=f"{task_label}, {len(sweep.seeds)} seeds",
+            title=f"{task_label}, {seed_counts(sweep.seeds)}",
         )
-        summary += interval_rows(
-            sweep.scores, "level", sweep.levels, confidence,
-            perturbation=perturbation, tasks=len(tasks), seeds=len(sweep.seeds),
-        )
+        for method, scores in sweep.scores.items():
+            summary += interval_rows(
+                {method: scores}, "level", sweep.levels, confidence,
+                perturbation=perturbation, tasks=len(tasks), seeds=len(sweep.seeds[method]),
+            )
         samples |= robustness_samples(sweep)
     if summary:
         write_csv(out / "robustness.csv", summary, ("perturbation", "level", "method", "mean", "ci", "tasks", "seeds"))
@@ -227,7 +231,9 @@ def write_compressibility(runs: Sequence[Run], out: Path, confidence: float) -> 
     if table is None:
         return {}
     metrics.plot_normalised_sizes(table.normalised, table.tasks, out / "compressibility.png", confidence=confidence)
-    rows = interval_rows(table.normalised, "task", table.tasks, confidence, trajectories=table.trajectories)
+    rows = []
+    for method, sizes in table.normalised.items():
+        rows += interval_rows({method: sizes}, "task", table.tasks, confidence, trajectories=table.trajectories[method])
     write_csv(out / "compressibility.csv", rows, ("task", "method", "mean", "ci", "trajectories"))
     return table.samples
 
@@ -245,7 +251,7 @@ def write_predictability(runs: Sequence[Run], out: Path, confidence: float) -> S
         metrics.plot_interval_curves(
             horizons, curves, out / f"predictability_{_slug(task)}.png", confidence=confidence,
             xlabel="prediction horizon t (steps)", ylabel="held-out NLL of a_{i+t} given a_i",
-            title=f"{task}, {len(next(iter(curves.values())))} seeds",
+            title=f"{task}, {seed_counts(curves)}",
         )
     return samples
 
