@@ -159,8 +159,10 @@ def status(runs: Path) -> None:
         for seed in SEEDS:
             folder = run_folder(runs, (method, seed))
             state = run_state(folder)
+            if state == "running" and (folder / "policy.pt").exists():
+                state = "evaluating"
             frames = last_frames(folder) if (folder / "metrics.csv").exists() else 0
-            print(f"{folder.name:36} {state:8} {frames:>6} frames")
+            print(f"{folder.name:36} {state:10} {frames:>6} frames")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -97,11 +97,15 @@ def test_snapshot_keeps_metrics_of_every_run_and_evaluation_of_finished_ones(tmp
         "config.yaml", "overrides.yaml", "metrics.csv", *campaign.EVALUATION_FILES}
     assert "walker_stand_mtc_fast_dual_seed3: 45000 frames ->" in capsys.readouterr().out
 
+    write_run(runs / "walker_stand_sac_seed4", 100000, evaluated=False)
+    (runs / "walker_stand_sac_seed4" / "policy.pt").write_text("")
+    (runs / "walker_stand_sac_seed4" / "claimed").write_text(f"2 {os.getpid()}\n")
     campaign.main(["status", "--runs", str(runs)])
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 10
     assert lines[0].split() == ["walker_stand_mtc_fast_dual_seed3", "partial", "45000", "frames"]
     assert lines[5].split() == ["walker_stand_sac_seed3", "done", "100000", "frames"]
+    assert lines[6].split() == ["walker_stand_sac_seed4", "evaluating", "100000", "frames"]
 
 
 def test_a_lane_without_the_pinned_worktree_says_how_to_make_it(tmp_path, capsys):
