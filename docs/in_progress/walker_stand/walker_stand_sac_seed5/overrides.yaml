@@ -1,0 +1,9 @@
+- env=dmc/walker_stand
+- algo=sac
+- seed=5
+- network=small
+- precision=fp32
+- replay.capacity=100000
+- eval.interval_frames=10000
+- checkpoint.interval_frames=5000
+- collector.total_frames=100000
