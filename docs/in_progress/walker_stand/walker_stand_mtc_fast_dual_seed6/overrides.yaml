@@ -1,0 +1,10 @@
+- env=dmc/walker_stand
+- algo=mtc_fast_dual
+- algo.trained_positions=8
+- seed=6
+- network=small
+- precision=fp32
+- replay.capacity=100000
+- eval.interval_frames=10000
+- checkpoint.interval_frames=5000
+- collector.total_frames=100000
